@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from dtofsim.detect import (
+from dtofsim.detect.method import (
     detect_anomalies,
     gated_threshold,
     otsu_threshold,

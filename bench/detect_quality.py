@@ -27,8 +27,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 import dtofsim
-from dtofsim.detect import detect_anomalies
-from dtofsim.detect_shards import Counts
+from dtofsim.detect.method import detect_anomalies
+from dtofsim.detect.shards import Counts
 from dtofsim.labels import wrong_value_mask
 from dtofsim.mde import load, relative_from_inverse, sample_at_uv
 

@@ -29,7 +29,7 @@ def _res(text: str) -> tuple[int, int]:
 
 def end_to_end(args: argparse.Namespace, tmp: Path) -> None:
     from dtofsim.data import ShardDataset
-    from dtofsim.generate import GenerateSpec, run_generate
+    from dtofsim.generate.job import GenerateSpec, run_generate
 
     spec = GenerateSpec(sensor=args.sensor, source=args.source, frames=args.frames, seed=0, shard_size=max(1, args.frames // 2),
                         resolution=args.resolution, spp=args.spp if args.source == "procedural" else None)
@@ -78,7 +78,7 @@ def split(records: list, n: int, comp: str, t_writer: float, tmp: Path) -> None:
     import h5py
     import numpy as np
 
-    from dtofsim.shard_schema import compression_kwargs
+    from dtofsim.shards.schema import compression_kwargs
 
     arrays = {k: np.stack([r[k] for r in records]) for k, v in records[0].items() if isinstance(v, np.ndarray)}
     path = tmp / "bare.h5"
@@ -105,12 +105,12 @@ def split(records: list, n: int, comp: str, t_writer: float, tmp: Path) -> None:
 
 def io_only(args: argparse.Namespace, tmp: Path) -> None:
     from dtofsim.data import ShardDataset
-    from dtofsim.generate import GenerateSpec, shard_attrs
-    from dtofsim.manifest import Manifest
+    from dtofsim.generate.job import GenerateSpec, shard_attrs
+    from dtofsim.generate.sources import open_source
     from dtofsim.profile import load_profile
-    from dtofsim.shard_writer import ShardWriter, frame_record
-    from dtofsim.simulate import simulate
-    from dtofsim.sources import open_source
+    from dtofsim.shards.manifest import Manifest
+    from dtofsim.shards.writer import ShardWriter, frame_record
+    from dtofsim.sim.simulate import simulate
 
     try:
         src = open_source(args.io_source, root_seed=0, resolution=args.io_resolution)

@@ -23,8 +23,8 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 import dtofsim
-from dtofsim.geometry import rotation_matrix, zone_rays
-from dtofsim.physics import rgb_reflectance
+from dtofsim.sim.geometry import rotation_matrix, zone_rays
+from dtofsim.sim.physics import rgb_reflectance
 
 
 def test_frame(width: int = 640, height: int = 480, seed: int = 0) -> dtofsim.Frame:

@@ -18,9 +18,9 @@ import click
 def ablate(config, out, resume, engine, workers, quiet) -> None:
     """Generate per-variant training shards and one test set, train and evaluate every
     (variant, seed), and write the ablation table (see ablations/quick.toml)."""
-    from dtofsim.ablate import run_ablation
-    from dtofsim.ablate_config import ConfigError, load_config
-    from dtofsim.generate import ResumeError
+    from dtofsim.ablation.config import ConfigError, load_config
+    from dtofsim.ablation.runner import run_ablation
+    from dtofsim.generate.job import ResumeError
 
     try:
         cfg = load_config(config)

@@ -24,7 +24,7 @@ import click
 def detect(directory, prior, mde_model, strength, seed, backend, device, tol, write, store_prior):
     """Run the anomaly detector on every frame of the shards in DIRECTORY and print P/R/F1."""
     from dtofsim import mde
-    from dtofsim.detect_shards import detect_directory
+    from dtofsim.detect.shards import detect_directory
 
     if prior == "stored":
         model = None

@@ -80,7 +80,7 @@ def _command_line(ctx: click.Context) -> str:
 def generate(sensor, source, frames, seed, out_dir, resolution, shard_size, workers, engine, address, preset,
              components, datasets_file, resume, compression, no_histogram, spp, quiet) -> None:
     """Simulate a sensor over a source and write HDF5 shards (docs/SHARDS.md)."""
-    from dtofsim.generate import GenerateSpec, ResumeError, run_generate, summary
+    from dtofsim.generate.job import GenerateSpec, ResumeError, run_generate, summary
 
     if preset is not None and components is not None:
         raise click.UsageError("--preset and --components are exclusive: --components selects the realism "

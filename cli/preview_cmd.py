@@ -23,7 +23,7 @@ def _zone(ctx: click.Context, param: click.Parameter, value: str | None) -> tupl
 def preview(directory: str, index: int, out_path: str, zone: tuple[int, int] | None) -> None:
     """Draw RGB + zone grid + points, GT depth, sparse depth, labels and one zone's histogram."""
     from dtofsim.preview import preview_index
-    from dtofsim.shard_schema import SchemaError
+    from dtofsim.shards.schema import SchemaError
 
     try:
         path = preview_index(directory, index, out_path, zone=zone)

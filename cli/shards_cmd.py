@@ -21,8 +21,8 @@ def verify(directory: str, quick: bool, as_json: bool) -> None:
 
     Names each missing, truncated, corrupt, foreign or unfinished file.
     """
-    from dtofsim.shards import report_dict
-    from dtofsim.shards import verify as run_verify
+    from dtofsim.shards.integrity import report_dict
+    from dtofsim.shards.integrity import verify as run_verify
 
     report = run_verify(directory, deep=not quick)
     if as_json:
@@ -43,7 +43,7 @@ def verify(directory: str, quick: bool, as_json: bool) -> None:
 @click.option("--json", "as_json", is_flag=True, help="print the summary as JSON.")
 def info(directory: str, as_json: bool) -> None:
     """Summarise DIRECTORY: frames, sensor, preset, sizes and per-frame shapes."""
-    from dtofsim.shards import info as run_info
+    from dtofsim.shards.integrity import info as run_info
 
     try:
         summary = run_info(directory)

@@ -11,7 +11,7 @@ import numpy as np
 
 from dtofsim.atomic import atomic_output
 from dtofsim.labels import LABELS
-from dtofsim.simulate import PRESETS
+from dtofsim.sim.simulate import PRESETS
 
 
 def _components(ctx: click.Context, param: click.Parameter, value: str | None) -> set[str] | None:
@@ -38,7 +38,7 @@ def simulate(sensor: str, source: str, index: int, seed: int, preset: str, compo
              resolution: str | None, datasets_file: str | None, out: str | None, preview: str | None) -> None:
     """Simulate one frame and print what the zones returned, by label."""
     import dtofsim
-    from dtofsim.sources import open_source
+    from dtofsim.generate.sources import open_source
 
     res = None
     if resolution:

@@ -34,7 +34,7 @@ class HistogramStats:
 
 
 def _refine(h: np.ndarray, b: np.ndarray, base: np.ndarray) -> np.ndarray:
-    """Log-parabola vertex around bin b per row (same refinement as `dtofsim.peaks`)."""
+    """Log-parabola vertex around bin b per row (same refinement as `dtofsim.sim.peaks`)."""
     rows = np.arange(h.shape[0])
     y = [np.log(np.maximum(h[rows, np.clip(b + o, 0, h.shape[1] - 1)] - base, 1.0)) for o in (-1, 0, 1)]
     den = y[0] - 2 * y[1] + y[2]

@@ -21,9 +21,9 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from .manifest import Manifest
 from .measurement import sparse_map
-from .shard_reader import attrs_dict, open_shard, parse_components, read_frame, to_frame
+from .shards.manifest import Manifest
+from .shards.reader import attrs_dict, open_shard, parse_components, read_frame, to_frame
 
 __all__ = ["ShardDataset", "epoch_seed"]
 
@@ -139,7 +139,7 @@ class ShardDataset(Dataset):
         return read_frame(self._file(name), i)
 
     def _simulate(self, rec: dict[str, Any]) -> dict[str, Any]:
-        from .simulate import simulate
+        from .sim.simulate import simulate
 
         if self._profile is None:
             self._profile = _profile_from_text(self.attrs["profile_toml"], f"{self.root}/{self._names[0]}:profile_toml")

@@ -13,9 +13,9 @@ import numpy as np
 
 from .atomic import atomic_output
 from .frame import Frame
-from .geometry import nearest_pixel
 from .labels import ACCURATE, LABELS, MISSING_CODES
 from .measurement import Measurement
+from .sim.geometry import nearest_pixel
 
 __all__ = ["default_zone", "preview_index", "preview_panel", "zone_corners"]
 
@@ -188,7 +188,7 @@ def _wrap(text: str, width: int) -> str:
 def preview_index(directory: str | Path, index: int, out_path: str | Path, zone: tuple[int, int] | None = None) -> Path:
     """Preview frame `index` (position in `ShardDataset` order) of a shard directory."""
     from .data import ShardDataset
-    from .shard_reader import to_frame, to_measurement
+    from .shards.reader import to_frame, to_measurement
 
     ds = ShardDataset(directory)
     try:

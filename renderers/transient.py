@@ -7,7 +7,7 @@ return at range r lands in bin floor(r / bin_m), and a mirror's return at the mi
 
 Zones: the film has `supersample` square sub-pixels per zone and axis over the horizontal FoV
 (rows extended to cover the vertical FoV); each sub-pixel belongs to the zone whose angular cell
-(zone centres evenly spaced in angle, as `dtofsim.geometry.zone_rays`) holds its centre, within
+(zone centres evenly spaced in angle, as `dtofsim.sim.geometry.zone_rays`) holds its centre, within
 `fill_factor` of the pitch. A zone's value is the mean over its sub-pixels (one sample cone per
 zone). `spp` counts samples per zone (≈ spp / supersample² per sub-pixel).
 
@@ -52,7 +52,7 @@ LASER_ID = "dtofsim_laser"
 
 
 def _rotation_matrix(rotation_deg: Any) -> np.ndarray:
-    from dtofsim.geometry import rotation_matrix
+    from dtofsim.sim.geometry import rotation_matrix
 
     return rotation_matrix(tuple(float(a) for a in rotation_deg))
 

@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from dtofsim.ablate import AblationError, check_no_overlap, run_ablation
-from dtofsim.ablate_config import ConfigError, load_config, parse_config
-from dtofsim.manifest import Manifest
+from dtofsim.ablation.config import ConfigError, load_config, parse_config
+from dtofsim.ablation.runner import AblationError, check_no_overlap, run_ablation
+from dtofsim.shards.manifest import Manifest
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -231,7 +231,7 @@ def test_resume_skips_finished_runs(ablation, tmp_path: Path) -> None:
     rows = list(csv.DictReader((out / "results.csv").open()))
     assert [r["variant"] for r in rows] == ["Standard", "w/o SR", "Deltar"]
     # one process per folder
-    from dtofsim.ablate import _lock
+    from dtofsim.ablation.runner import _lock
 
     with _lock(out), pytest.raises(AblationError, match="another `dtofsim ablate` is running"):
         run_ablation(cfg2, out, resume=True, progress=False, log=lambda m: None)

@@ -7,14 +7,14 @@ import pytest
 
 import dtofsim
 from dtofsim import labels as L
-from dtofsim.baselines import BASELINES
-from dtofsim.baselines.common import sample_nearest
-from dtofsim.baselines.deltar import DROP_FRACTION_TRAIN, deltar, largest_run
-from dtofsim.baselines.depthor import depthor
-from dtofsim.baselines.dvsr import dvsr
-from dtofsim.baselines.mipi import mipi, pincushion
 from dtofsim.frame import intrinsics_matrix
 from dtofsim.materials import MATERIALS
+from dtofsim.sim.baselines import BASELINES
+from dtofsim.sim.baselines.common import sample_nearest
+from dtofsim.sim.baselines.deltar import DROP_FRACTION_TRAIN, deltar, largest_run
+from dtofsim.sim.baselines.depthor import depthor
+from dtofsim.sim.baselines.dvsr import dvsr
+from dtofsim.sim.baselines.mipi import mipi, pincushion
 
 PRESETS = ("deltar", "mipi", "dvsr", "depthor")
 PROFILES = dtofsim.list_profiles()

@@ -11,7 +11,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from dtofsim.data import ShardDataset, epoch_seed
-from dtofsim.generate import GenerateSpec, run_generate
+from dtofsim.generate.job import GenerateSpec, run_generate
 from dtofsim.measurement import sparse_map
 
 KEYS = {"rgb", "depth", "sparse", "zone_depth", "zone_valid", "zone_label", "zone_uv", "intrinsics", "max_range_m", "index"}

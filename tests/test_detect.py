@@ -10,14 +10,14 @@ import scipy.stats
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dtofsim.detect import (
+from dtofsim.detect.method import (
     detect_anomalies,
     gated_threshold,
     otsu_threshold,
     spearman_rank,
     topk_threshold,
 )
-from dtofsim.detect_terms import global_rank_term, region_term
+from dtofsim.detect.terms import global_rank_term, region_term
 
 
 def naive_terms(d, r, uv, delta=0.5, alpha=15.0, eps=1e-6):
@@ -212,7 +212,7 @@ def test_bad_backend():
 
 @pytest.mark.parametrize(("backend", "threads"), [("numba", 1), ("numba", 2), ("numpy", 1), ("numpy", 2)])
 def test_cpu_backends_equal_naive(backend, threads):
-    from dtofsim import detect_kernel
+    from dtofsim.detect import kernel as detect_kernel
 
     if backend == "numba" and not detect_kernel.available():
         pytest.skip("numba not installed")
@@ -226,7 +226,7 @@ def test_cpu_backends_equal_naive(backend, threads):
 
 
 def test_fused_exponential_matches_libm():
-    from dtofsim import detect_kernel
+    from dtofsim.detect import kernel as detect_kernel
 
     if not detect_kernel.available():
         pytest.skip("numba not installed")

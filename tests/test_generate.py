@@ -18,11 +18,11 @@ import pytest
 from click.testing import CliRunner
 
 from dtofsim.cli.main import main
-from dtofsim.generate import GenerateSpec, Progress, ResumeError, run_generate
-from dtofsim.manifest import Manifest
-from dtofsim.shard_reader import open_shard
-from dtofsim.shards import verify
-from dtofsim.sources import open_source, resize_frame, source_seed, synthetic_frame
+from dtofsim.generate.job import GenerateSpec, Progress, ResumeError, run_generate
+from dtofsim.generate.sources import open_source, resize_frame, source_seed, synthetic_frame
+from dtofsim.shards.integrity import verify
+from dtofsim.shards.manifest import Manifest
+from dtofsim.shards.reader import open_shard
 
 SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 SPEC = dict(sensor="vl53l5cx", source="synthetic", seed=11, resolution=(48, 36))

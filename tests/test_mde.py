@@ -55,9 +55,9 @@ def make_measurement(frame, seed, wrong_frac=0.2):
 
 def write_shards(directory, n_shards=2, per_shard=3):
     """Shards in the exact format, through the project's own writer and manifest."""
-    from dtofsim.manifest import Manifest, shard_name
-    from dtofsim.shard_schema import REQUIRED_ATTRS
-    from dtofsim.shard_writer import ShardWriter, frame_record
+    from dtofsim.shards.manifest import Manifest, shard_name
+    from dtofsim.shards.schema import REQUIRED_ATTRS
+    from dtofsim.shards.writer import ShardWriter, frame_record
 
     man = Manifest(job={"test": True}, frames_total=n_shards * per_shard, shard_size=per_shard)
     for s in range(n_shards):
@@ -199,8 +199,8 @@ def test_depth_anything_missing_weights_message(tmp_path):
 
 
 def test_add_prior_to_shards_roundtrip(tmp_path):
-    from dtofsim.manifest import Manifest, file_sha256
-    from dtofsim.shard_reader import content_checksum, open_shard
+    from dtofsim.shards.manifest import Manifest, file_sha256
+    from dtofsim.shards.reader import content_checksum, open_shard
 
     write_shards(tmp_path)
     prior = mde.load("synthetic", strength=0.5)

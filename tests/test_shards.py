@@ -13,14 +13,14 @@ import pytest
 from click.testing import CliRunner
 
 from dtofsim.cli.main import main
-from dtofsim.generate import GenerateSpec, run_generate
-from dtofsim.manifest import Manifest, file_sha256
+from dtofsim.generate.job import GenerateSpec, run_generate
+from dtofsim.generate.sources import synthetic_frame
 from dtofsim.measurement import Measurement
-from dtofsim.shard_reader import content_checksum, open_shard, read_frame, to_frame, to_measurement
-from dtofsim.shard_schema import DATASETS, REQUIRED_ATTRS, SchemaError
-from dtofsim.shard_writer import ShardWriter, frame_record
-from dtofsim.shards import info, verify
-from dtofsim.sources import synthetic_frame
+from dtofsim.shards.integrity import info, verify
+from dtofsim.shards.manifest import Manifest, file_sha256
+from dtofsim.shards.reader import content_checksum, open_shard, read_frame, to_frame, to_measurement
+from dtofsim.shards.schema import DATASETS, REQUIRED_ATTRS, SchemaError
+from dtofsim.shards.writer import ShardWriter, frame_record
 
 W, H, R, C, B = 40, 30, 4, 5, 16
 

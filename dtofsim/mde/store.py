@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 
 from ..frame import Frame
-from ..shard_update import shard_paths, update_shard
+from ..shards.update import shard_paths, update_shard
 from .base import MDEPrior
 
 __all__ = ["add_prior_to_shards", "predict_shard"]

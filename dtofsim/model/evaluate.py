@@ -80,7 +80,7 @@ def prior_affine(sparse: np.ndarray, mde_inv: np.ndarray) -> np.ndarray:
 
 def detect_mask_sparse(sparse: np.ndarray, mde_inv: np.ndarray) -> tuple[np.ndarray, int]:
     """Sparse map with the detector's anomalies removed, and how many were removed."""
-    from dtofsim.detect import detect_anomalies
+    from dtofsim.detect.method import detect_anomalies
 
     pts, d = _points(sparse)
     if len(d) < 3:

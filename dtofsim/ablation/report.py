@@ -1,0 +1,244 @@
+"""The ablation table: results.csv (one row per run), results.json (everything), results.md (the
+paper's layout, mean ± std over seeds) and results.png (bar plot).
+
+The header states the training simulations and the test simulation side by side, and warns
+loudly when a variant trains on the test simulation itself or on another sensor profile: both
+change what a row measures, and both are easy to miss (STYLE.md, "what to avoid").
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..atomic import atomic_output, atomic_write_text
+from .config import AblationConfig
+
+__all__ = ["PAPER_ZJU_L5", "TABLE_COLUMNS", "header_lines", "summarise", "write_report"]
+
+METRIC_KEYS = ("d1", "d2", "d3", "rel", "rmse", "log10", "silog", "ewmae")
+TABLE_COLUMNS = (("d1", "δ1 ↑"), ("d2", "δ2 ↑"), ("rel", "Rel ↓"), ("rmse", "RMSE ↓"), ("log10", "log10 ↓"),
+                 ("ewmae", "EWMAE ↓"))
+HIGHER_BETTER = {"d1", "d2", "d3"}
+
+PAPER_ZJU_L5: dict[str, dict[str, float]] = {
+    "Standard": {"d1": 0.933, "d2": 0.972, "rel": 0.075, "rmse": 0.350, "log10": 0.034},
+    "w/o RA": {"d1": 0.923, "d2": 0.966, "rel": 0.076, "rmse": 0.362, "log10": 0.037},
+    "w/o OD": {"d1": 0.912, "d2": 0.965, "rel": 0.091, "rmse": 0.381, "log10": 0.043},
+    "w/o SR": {"d1": 0.773, "d2": 0.847, "rel": 0.175, "rmse": 0.566, "log10": 0.138},
+    "w/o RA+OD": {"d1": 0.905, "d2": 0.965, "rel": 0.102, "rmse": 0.395, "log10": 0.045},
+    "w/o OD+SR": {"d1": 0.780, "d2": 0.855, "rel": 0.191, "rmse": 0.641, "log10": 0.168},
+}
+"""DEPTHOR++ ablation table on the real ZJU-L5 test set (REFERENCE.md §1.2), for comparison only."""
+
+
+def summarise(runs: list[dict[str, Any]], variants: list[str]) -> dict[str, dict[str, Any]]:
+    """{variant: {metric: {"mean", "std", "n", "values"}}}; std is the sample std (ddof 1) over
+    seeds, None with a single seed."""
+    out: dict[str, dict[str, Any]] = {}
+    for name in variants:
+        rs = [r for r in runs if r["variant"] == name]
+        row: dict[str, Any] = {"seeds": [r["seed"] for r in rs]}
+        for key in METRIC_KEYS:
+            vals = [r["metrics"].get(key) for r in rs]
+            vals = [v for v in vals if v is not None]
+            arr = np.asarray(vals, np.float64)
+            row[key] = {
+                "mean": float(arr.mean()) if len(arr) else None,
+                "std": float(arr.std(ddof=1)) if len(arr) > 1 else None,
+                "n": len(arr),
+                "values": vals,
+            }
+        out[name] = row
+    return out
+
+
+def _hw(res: tuple[int, int] | None) -> str:
+    return "native size" if res is None else f"{res[1]}×{res[0]}"
+
+
+def header_lines(cfg: AblationConfig) -> tuple[list[str], list[str]]:
+    """(header lines, warning lines): the training and test simulations side by side."""
+    t = cfg.test
+    sims = "; ".join(f"{v.name} = {v.sim_label()}" for v in cfg.variants)
+    train = (f"train: {sims} | on {cfg.train_source} {_hw(cfg.train_resolution)}, {cfg.train_frames} frames "
+             f"(+{cfg.val_frames} val, same simulation), seed {cfg.train_seed}, sensor {cfg.sensor}"
+             + ("; zones re-simulated online from shared GT" if cfg.train_simulate == "online" else ""))
+    test_frames = f"{t.frames} frames" if t.frames is not None else "all frames"
+    seed = "" if t.recorded else f" seed {t.seed}"
+    test = f"test: {t.sim_label()}{seed} on {t.source} {_hw(t.resolution)}, {test_frames}, sensor {t.sensor}"
+    header = [f"{train}", f"{test}",
+              f"model: {cfg.model} (prior {cfg.prior}), {cfg.steps} steps × batch {cfg.batch_size}, max lr {cfg.lr:g}; "
+              f"seeds {list(cfg.seeds)}; checkpoint chosen on each variant's own validation split"]
+    warnings: list[str] = []
+    for v in cfg.variants:
+        if not t.recorded and v.preset == t.preset and v.resolved_components() == _test_components(t):
+            warnings.append(f"WARNING: variant {v.name!r} trains on the test simulation itself "
+                            f"({v.sim_label()}): its row is in-distribution, the others measure transfer to it")
+    if t.sensor != cfg.sensor:
+        warnings.append(f"WARNING: sensor profiles differ: training {cfg.sensor!r}, test {t.sensor!r}")
+    if not t.recorded and t.source != cfg.train_source:
+        warnings.append(f"note: training frames from {cfg.train_source!r}, test frames from {t.source!r}")
+    if t.source == cfg.train_source and t.source.startswith("scene:"):
+        warnings.append("WARNING: train and test render the same scene file: the ground truth is shared")
+    if t.resolution != cfg.train_resolution:
+        warnings.append(f"WARNING: image sizes differ: training {_hw(cfg.train_resolution)}, test {_hw(t.resolution)}")
+    if len(cfg.seeds) < 2:
+        warnings.append("note: a single seed: no spread, so no separation claim can be made")
+    return header, warnings
+
+
+def _test_components(t: Any) -> tuple[str, ...]:
+    from ..sim.simulate import PRESETS
+
+    comps = PRESETS[t.preset].components if t.components is None else t.components
+    return tuple(c for c in ("od", "sr", "ce", "ra") if c in comps)
+
+
+def _cell(stat: dict[str, Any]) -> str:
+    if stat["mean"] is None:
+        return "–"
+    if stat["std"] is None:
+        return f"{stat['mean']:.3f}"
+    return f"{stat['mean']:.3f} ± {stat['std']:.3f}"
+
+
+def separation(summary: dict[str, dict[str, Any]], reference: str, key: str = "rmse") -> list[dict[str, Any]]:
+    """Each variant against `reference`: the difference of means and whether it exceeds the
+    combined seed spread (std_a + std_b); None where a spread is unknown (one seed)."""
+    ref = summary.get(reference)
+    out = []
+    if ref is None or ref[key]["mean"] is None:
+        return out
+    for name, row in summary.items():
+        if name == reference or row[key]["mean"] is None:
+            continue
+        diff = row[key]["mean"] - ref[key]["mean"]
+        sa, sb = row[key]["std"], ref[key]["std"]
+        spread = None if sa is None or sb is None else sa + sb
+        out.append({"variant": name, "metric": key, "diff": diff, "spread": spread,
+                    "separated": None if spread is None else bool(abs(diff) > spread)})
+    return out
+
+
+def markdown(cfg: AblationConfig, summary: dict[str, dict[str, Any]], baselines: dict[str, Any],
+             header: list[str], warnings: list[str], timing: dict[str, Any]) -> str:
+    lines = [f"# Ablation: {cfg.name}", ""]
+    if cfg.description:
+        lines += [cfg.description, ""]
+    lines += [f"    {h}" for h in header] + [""]
+    lines += [f"**{w}**" if w.startswith("WARNING") else f"_{w}_" for w in warnings]
+    if warnings:
+        lines.append("")
+    cols = " | ".join(label for _, label in TABLE_COLUMNS)
+    lines += [f"| Variant | Training simulation | {cols} |", "|---|---|" + "---|" * len(TABLE_COLUMNS)]
+    for v in cfg.variants:
+        row = summary[v.name]
+        cells = " | ".join(_cell(row[k]) for k, _ in TABLE_COLUMNS)
+        lines.append(f"| {v.name} | {v.sim_label()} | {cells} |")
+    n = max((summary[v.name]["d1"]["n"] for v in cfg.variants), default=0)
+    lines += ["", f"Mean ± sample std over {n} seed(s); metrics per image, then averaged over the test images "
+              "(REFERENCE.md §4). Test set scored with each run's best-validation checkpoint."]
+    ref = cfg.variants[0].name
+    sep = separation(summary, ref, "rmse")
+    if sep:
+        lines += ["", f"Separation from {ref!r} (RMSE; 'separated' = |Δ mean| > std_a + std_b):", ""]
+        for s in sep:
+            verdict = "spread unknown (1 seed)" if s["separated"] is None else (
+                "separated" if s["separated"] else "within seed noise")
+            spread = "?" if s["spread"] is None else f"{s['spread']:.4f}"
+            lines.append(f"- {s['variant']}: Δ RMSE {s['diff']:+.4f} m (spread {spread}): {verdict}")
+    if baselines:
+        lines += ["", "Non-learned baselines on the same test set:", "",
+                  f"| Method | {cols} |", "|---|" + "---|" * len(TABLE_COLUMNS)]
+        for name, m in baselines.items():
+            cells = " | ".join("–" if m.get(k) is None else f"{m[k]:.3f}" for k, _ in TABLE_COLUMNS)
+            lines.append(f"| {name} | {cells} |")
+    paper = [v.name for v in cfg.variants if v.name in PAPER_ZJU_L5]
+    if paper:
+        lines += ["", "For comparison only, the paper's table (DEPTHOR++ ablation, real ZJU-L5 test set, "
+                  "REFERENCE.md §1.2; not produced by this run):", "",
+                  f"| Variant | {cols} |", "|---|" + "---|" * len(TABLE_COLUMNS)]
+        for name in paper:
+            m = PAPER_ZJU_L5[name]
+            lines.append(f"| {name} | " + " | ".join(f"{m[k]:.3f}" if k in m else "–" for k, _ in TABLE_COLUMNS) + " |")
+    if timing:
+        lines += ["", "Timing: " + ", ".join(f"{k} {v}" for k, v in timing.items())]
+    return "\n".join(lines) + "\n"
+
+
+def _csv(cfg: AblationConfig, runs: list[dict[str, Any]]) -> str:
+    buf = io.StringIO()
+    sims = {v.name: v for v in cfg.variants}
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["variant", "preset", "components", "seed", *METRIC_KEYS, "checkpoint_step", "best_val_rmse",
+                "train_s", "eval_s"])
+    for r in runs:
+        v = sims[r["variant"]]
+        m = r["metrics"]
+        w.writerow([v.name, v.preset, ",".join(v.resolved_components()) or "none", r["seed"],
+                    *("" if m.get(k) is None else f"{m[k]:.6g}" for k in METRIC_KEYS), r.get("checkpoint_step"),
+                    "" if r.get("best_val_rmse") is None else f"{r['best_val_rmse']:.6g}", r.get("train_s"),
+                    r.get("eval_s")])
+    return buf.getvalue()
+
+
+def plot(cfg: AblationConfig, summary: dict[str, dict[str, Any]], path: Path, title: str) -> None:
+    """Bars (mean, error bar = std over seeds) for δ1, Rel, RMSE and EWMAE, one bar per variant."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = (("d1", "δ1 ↑"), ("rel", "Rel ↓"), ("rmse", "RMSE (m) ↓"), ("ewmae", "EWMAE ↓"))
+    names = [v.name for v in cfg.variants]
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys) + 1, 3.6), constrained_layout=True)
+    x = np.arange(len(names))
+    for ax, (k, label) in zip(axes, keys, strict=True):
+        means = [summary[n][k]["mean"] if summary[n][k]["mean"] is not None else math.nan for n in names]
+        stds = [summary[n][k]["std"] or 0.0 for n in names]
+        ax.bar(x, means, yerr=stds, color="tab:blue", alpha=0.7, capsize=3)
+        for i, n in enumerate(names):  # each seed as a dot: the spread behind the error bar
+            vals = summary[n][k]["values"]
+            ax.plot([i] * len(vals), vals, "o", color="black", markersize=2.5)
+        ax.set_xticks(x, names, rotation=60, ha="right", fontsize=8)
+        ax.set_title(label, fontsize=10)
+        finite = [m for m in means if np.isfinite(m)]
+        if finite and k in HIGHER_BETTER:
+            lo = min(finite) - 2 * max(stds + [0.0])
+            ax.set_ylim(max(0.0, lo - 0.05), min(1.0, max(finite) + 0.05))
+    fig.suptitle(title, fontsize=9)
+    try:
+        with atomic_output(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=110)
+    finally:
+        plt.close(fig)
+
+
+def write_report(cfg: AblationConfig, out: Path, runs: list[dict[str, Any]], baselines: dict[str, Any], *,
+                 test_rec: dict[str, Any], timing: dict[str, Any]) -> tuple[dict[str, Path], list[str]]:
+    """Write results.{csv,json,md,png} into `out`; returns (paths, warning lines)."""
+    names = [v.name for v in cfg.variants]
+    summary = summarise(runs, names)
+    header, warnings = header_lines(cfg)
+    files = {k: out / f"results.{k}" for k in ("csv", "json", "md", "png")}
+    atomic_write_text(files["csv"], _csv(cfg, runs))
+    doc = {
+        "ablation": cfg.name, "config_file": str(cfg.path), "header": header, "warnings": warnings,
+        "variants": [{"name": v.name, "preset": v.preset, "components": list(v.resolved_components()),
+                      "simulation": v.sim_label()} for v in cfg.variants],
+        "test": {"simulation": cfg.test.sim_label(), "source": cfg.test.source, "seed": cfg.test.seed,
+                 "job_id": test_rec["job_id"]},
+        "summary": summary, "separation_rmse": separation(summary, names[0], "rmse"), "runs": runs,
+        "baselines": baselines, "timing": timing,
+    }
+    atomic_write_text(files["json"], json.dumps(doc, indent=2) + "\n")
+    atomic_write_text(files["md"], markdown(cfg, summary, baselines, header, warnings, timing))
+    plot(cfg, summary, files["png"], header[1])
+    return files, warnings

@@ -1,0 +1,24 @@
+"""Finding the wrong dToF points against a monocular depth prior (DEPTHOR++ §III-C; docs/DETECTOR.md).
+
+`method` (`detect_anomalies`, thresholds) · `terms` (global rank and region similarity terms
+without N×N memory) · `kernel` (the fused numba kernel of the region term) · `shards` (running the
+detector over shard folders and storing `zone_anomaly`).
+"""
+
+from .method import (
+    DetectionResult,
+    detect_anomalies,
+    gated_threshold,
+    otsu_threshold,
+    spearman_rank,
+    topk_threshold,
+)
+
+__all__ = [
+    "DetectionResult",
+    "detect_anomalies",
+    "gated_threshold",
+    "otsu_threshold",
+    "spearman_rank",
+    "topk_threshold",
+]

@@ -1,0 +1,392 @@
+"""`dtofsim generate`: source → frames → simulate → shards, resumable and worker-independent.
+
+Shard k holds global frames [k·K, min((k+1)·K, N)). Frame i comes from the source with the
+source's seed stream of (root seed, i) and is simulated with `simulate(seed=root, sample_id=i)`,
+so a shard's arrays depend only on (root seed, shard index, inputs, options): any `--workers`
+or `--engine` writes the same content (the `command` attribute is the only difference).
+
+Engines: "local" runs shards inline (1 worker) or in a spawn-context process pool (Mitsuba and
+fork do not mix); "ray" runs one task per shard on a Ray cluster (a local one without
+`address`); the output directory must then be on storage every node sees.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import queue
+import shlex
+import sys
+import time
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from ..shards.manifest import MANIFEST_NAME, Manifest, ShardRecord, file_sha256, job_id, shard_name
+from ..shards.reader import format_components
+from ..shards.schema import DEFAULT_COMPRESSION, SCHEMA_VERSION, compression_kwargs
+from ..shards.writer import ShardWriter, frame_record
+from .sources import open_source
+
+__all__ = ["GenerateSpec", "Progress", "ResumeError", "run_generate", "write_shard"]
+
+DEFAULT_SHARD_SIZE = 32
+
+
+class ResumeError(ValueError):
+    """The output directory holds another job's shards, or shards without `--resume`."""
+
+
+@dataclass(frozen=True)
+class GenerateSpec:
+    """Everything shard content depends on (the manifest's "job" is built from it)."""
+
+    sensor: str
+    source: str
+    frames: int
+    seed: int
+    shard_size: int = DEFAULT_SHARD_SIZE
+    resolution: tuple[int, int] | None = None  # (W, H)
+    preset: str = "depthor++"
+    components: tuple[str, ...] | None = None
+    datasets_file: str | None = None
+    compression: str = DEFAULT_COMPRESSION
+    keep_histogram: bool = True
+    spp: int | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("frames", "shard_size"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"--{name.replace('_', '-')}: expected a positive integer, got {value!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"--seed: expected a non-negative integer, got {self.seed!r}")
+        if self.resolution is not None and (len(self.resolution) != 2 or min(self.resolution) < 1):
+            raise ValueError(f"--resolution: expected WxH with positive sizes, got {self.resolution!r}")
+        compression_kwargs(self.compression)  # raises on an unknown name
+
+    @property
+    def num_shards(self) -> int:
+        return -(-self.frames // self.shard_size)
+
+    def shard_range(self, index: int) -> tuple[int, int]:
+        first = index * self.shard_size
+        return first, min(first + self.shard_size, self.frames)
+
+    def job(self, profile: Any) -> dict[str, Any]:
+        """The manifest's job record: this spec plus the profile's hash and the versions."""
+        from .. import __version__
+
+        d = asdict(self)
+        d["resolution"] = list(self.resolution) if self.resolution else None
+        d["components"] = list(self.components) if self.components is not None else None
+        if self.datasets_file is not None:
+            d["datasets_file"] = os.path.abspath(self.datasets_file)
+        d.update(
+            sensor_name=profile.name,
+            profile_sha256=profile.sha256,
+            schema_version=SCHEMA_VERSION,
+            dtofsim_version=__version__,
+        )
+        return d
+
+
+def _sim_description(profile: Any, spec: GenerateSpec) -> str:
+    try:
+        from ..sim.simulate import describe
+
+        return describe(profile, spec.preset, spec.components)
+    except ImportError:
+        return f"profile={profile.name}; preset={spec.preset}; components={spec.components}"
+
+
+# ---------------------------------------------------------------------------------------------
+# one shard (runs in any process)
+# ---------------------------------------------------------------------------------------------
+
+_CONTEXT: dict[GenerateSpec, tuple[Any, Any]] = {}
+_PROGRESS_QUEUE: Any = None
+
+
+def _context(spec: GenerateSpec) -> tuple[Any, Any]:
+    """(profile, source) for a spec, built once per process."""
+    if spec not in _CONTEXT:
+        from ..profile import load_profile
+
+        profile = load_profile(spec.sensor)
+        source = open_source(spec.source, root_seed=spec.seed, resolution=spec.resolution,
+                             datasets_file=spec.datasets_file, spp=spec.spp)
+        _CONTEXT.clear()
+        _CONTEXT[spec] = (profile, source)
+    return _CONTEXT[spec]
+
+
+def shard_attrs(spec: GenerateSpec, profile: Any, index: int, command: str) -> dict[str, Any]:
+    """File attributes of shard `index` (see dtofsim.shards.schema.REQUIRED_ATTRS)."""
+    from .. import __version__
+
+    first, end = spec.shard_range(index)
+    return {
+        "dtofsim_version": __version__,
+        "job_id": job_id(spec.job(profile)),
+        "sensor": profile.name,
+        "profile_toml": profile.toml_text,
+        "profile_sha256": profile.sha256,
+        "preset": spec.preset,
+        "components": format_components(spec.components),
+        "sim_config": _sim_description(profile, spec),
+        "source_spec": spec.source,
+        "root_seed": int(spec.seed),
+        "shard_index": int(index),
+        "first_frame": int(first),
+        "num_frames": int(end - first),
+        "frames_total": int(spec.frames),
+        "max_range_m": float(profile.range.max_m),
+        "command": command,
+    }
+
+
+def write_shard(spec: GenerateSpec, out_dir: str | Path, index: int, command: str = "",
+                on_frame: Callable[[int], None] | None = None) -> ShardRecord:
+    """Render, simulate and write shard `index`; returns its manifest record."""
+    from ..sim.simulate import simulate
+
+    profile, source = _context(spec)
+    first, end = spec.shard_range(index)
+    attrs = shard_attrs(spec, profile, index, command)
+    with ShardWriter(Path(out_dir) / shard_name(index), end - first, attrs, spec.compression) as writer:
+        for i in range(first, end):
+            frame, frame_seed = source.frame(i)
+            m = simulate(frame, profile, seed=spec.seed, sample_id=i, preset=spec.preset,
+                         components=spec.components, keep_histogram=spec.keep_histogram)
+            writer.add(frame_record(frame, m, frame_index=i, frame_seed=frame_seed))
+            if on_frame is not None:
+                on_frame(1)
+        return writer.close()
+
+
+def _worker_init(progress_queue: Any = None) -> None:
+    """Per worker process: one thread for the numeric libraries and the renderer (2 cores here
+    would otherwise be oversubscribed, MACHINE.md), and the progress channel."""
+    global _PROGRESS_QUEUE
+    _PROGRESS_QUEUE = progress_queue
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLOSC_NTHREADS"):
+        os.environ[var] = "1"
+    os.environ["DTOFSIM_WORKER"] = "1"
+
+
+def _limit_renderer_threads() -> None:
+    try:
+        from ..renderers import set_thread_count  # type: ignore[attr-defined]
+    except ImportError:
+        try:
+            from ..renderers.variant import set_thread_count  # type: ignore[no-redef]
+        except ImportError:
+            return
+    set_thread_count(1)
+
+
+def _report(n: int) -> None:
+    if _PROGRESS_QUEUE is not None:
+        _PROGRESS_QUEUE.put(n)
+
+
+def _pool_task(spec: GenerateSpec, out_dir: str, index: int, command: str) -> ShardRecord:
+    if spec.source == "procedural" or spec.source.startswith("scene:"):
+        _limit_renderer_threads()
+    return write_shard(spec, out_dir, index, command, on_frame=_report)
+
+
+# ---------------------------------------------------------------------------------------------
+# progress
+# ---------------------------------------------------------------------------------------------
+
+
+class Progress:
+    """A tqdm bar on a terminal; plain lines every `interval_s` otherwise (CI logs)."""
+
+    def __init__(self, total: int, initial: int = 0, *, enabled: bool = True, interval_s: float | None = None,
+                 stream: Any = None) -> None:
+        from tqdm import tqdm
+
+        self.stream = stream or sys.stderr
+        self.total, self.n = total, initial
+        self.enabled = enabled
+        self.tty = enabled and hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.interval_s = float(os.environ.get("DTOFSIM_PROGRESS_INTERVAL", 5.0)) if interval_s is None else interval_s
+        self._format = tqdm.format_meter
+        self._start = self._last = time.monotonic()
+        self._start_n = initial
+        self._bar = tqdm(total=total, initial=initial, unit="frame", file=self.stream, mininterval=0.5,
+                         dynamic_ncols=True, desc="generate") if self.tty else None
+
+    def update(self, n: int = 1) -> None:
+        self.n += n
+        if self._bar is not None:
+            self._bar.update(n)
+            return
+        now = time.monotonic()
+        if self.enabled and (now - self._last >= self.interval_s or self.n >= self.total):
+            self._last = now
+            self._line(now)
+
+    def _line(self, now: float) -> None:
+        elapsed = now - self._start
+        rate = (self.n - self._start_n) / elapsed if elapsed > 0 else None
+        text = self._format(self.n, self.total, elapsed, prefix="generate", unit="frame", rate=rate, ascii=True, ncols=0)
+        print(text, file=self.stream, flush=True)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+        elif self.enabled and self.n < self.total:
+            self._line(time.monotonic())
+
+
+# ---------------------------------------------------------------------------------------------
+# the job
+# ---------------------------------------------------------------------------------------------
+
+
+def _prepare(spec: GenerateSpec, out: Path, resume: bool, command: str) -> tuple[Manifest, list[int]]:
+    """Load or start the manifest; return the shard indices still to write."""
+    from ..profile import load_profile
+
+    profile = load_profile(spec.sensor)
+    job = spec.job(profile)
+    out.mkdir(parents=True, exist_ok=True)
+    existing = sorted(p.name for p in out.glob("shard-*.h5"))
+    if (out / MANIFEST_NAME).exists():
+        if not resume:
+            raise ResumeError(f"{out}: already holds a dtofsim job ({MANIFEST_NAME}); pass --resume to finish it, or choose another --out")
+        man = Manifest.load(out)
+        if man.job_id != job_id(job):
+            diff = sorted(k for k in set(job) | set(man.job) if job.get(k) != man.job.get(k))
+            detail = ", ".join(f"{k}: {man.job.get(k)!r} there, {job.get(k)!r} now" for k in diff)
+            raise ResumeError(f"{out}/{MANIFEST_NAME}: written by a different job; cannot resume ({detail})")
+    elif existing:
+        raise ResumeError(f"{out}: holds shard files ({existing[0]}, ...) but no {MANIFEST_NAME}; choose an empty --out")
+    else:
+        man = Manifest(job=job, frames_total=spec.frames, shard_size=spec.shard_size)
+    for tmp in out.glob(".shard-*.h5.tmp"):  # left by a killed run; never a finished shard
+        tmp.unlink()
+    todo = []
+    for index in range(spec.num_shards):
+        name = shard_name(index)
+        rec, path = man.shards.get(name), out / name
+        if rec is not None and path.is_file() and path.stat().st_size == rec.bytes and file_sha256(path) == rec.sha256:
+            continue
+        man.shards.pop(name, None)
+        todo.append(index)
+    man.commands.append(command)
+    man.save(out)
+    return man, todo
+
+
+def _check_source_length(spec: GenerateSpec) -> None:
+    _, source = _context(spec)
+    if source.length is not None and spec.frames > source.length:
+        raise ValueError(f"--frames {spec.frames}: source {spec.source!r} has only {source.length} frames")
+
+
+def run_generate(spec: GenerateSpec, out_dir: str | Path, *, workers: int = 1, engine: str = "local",
+                 address: str | None = None, resume: bool = False, command: str | None = None,
+                 progress: bool = True) -> Manifest:
+    """Write every missing shard of `spec` into `out_dir`; returns the final manifest."""
+    if engine not in ("local", "ray"):
+        raise ValueError(f"--engine: expected 'local' or 'ray', got {engine!r}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"--workers: expected a positive integer, got {workers!r}")
+    out = Path(out_dir)
+    command = command if command is not None else shlex.join(sys.argv)
+    _check_source_length(spec)
+    man, todo = _prepare(spec, out, resume, command)
+    bar = Progress(spec.frames, initial=man.frames_done, enabled=progress)
+
+    def done(rec: ShardRecord) -> None:
+        man.shards[rec.name] = rec
+        man.save(out)
+
+    try:
+        if not todo:
+            pass
+        elif engine == "ray":
+            _run_ray(spec, out, todo, command, workers, address, done, bar)
+        elif workers == 1 or len(todo) == 1:
+            for index in todo:
+                done(write_shard(spec, out, index, command, on_frame=bar.update))
+        else:
+            _run_pool(spec, out, todo, command, workers, done, bar)
+    finally:
+        bar.close()
+    return man
+
+
+def _run_pool(spec: GenerateSpec, out: Path, todo: list[int], command: str, workers: int,
+              done: Callable[[ShardRecord], None], bar: Progress) -> None:
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx,
+                             initializer=_worker_init, initargs=(q,)) as pool:
+        pending = {pool.submit(_pool_task, spec, str(out), i, command) for i in todo}
+        try:
+            while pending:
+                finished, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+                _drain(q, bar)
+                for fut in finished:
+                    done(fut.result())
+        except BaseException:
+            for fut in pending:
+                fut.cancel()
+            raise
+        _drain(q, bar)
+
+
+def _drain(q: Any, bar: Progress) -> None:
+    while True:
+        try:
+            bar.update(q.get_nowait())
+        except queue.Empty:
+            return
+
+
+def _ray_task(spec: GenerateSpec, out_dir: str, index: int, command: str) -> ShardRecord:
+    _worker_init(None)
+    if spec.source == "procedural" or spec.source.startswith("scene:"):
+        _limit_renderer_threads()
+    return write_shard(spec, out_dir, index, command)
+
+
+def _run_ray(spec: GenerateSpec, out: Path, todo: list[int], command: str, workers: int,
+             address: str | None, done: Callable[[ShardRecord], None], bar: Progress) -> None:
+    import ray
+
+    started = False
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, include_dashboard=False, log_to_driver=True)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=True)
+        started = True
+    try:
+        task = ray.remote(num_cpus=1, max_retries=2)(_ray_task)
+        refs = {task.remote(spec, str(out.resolve()), i, command): i for i in todo}
+        pending = list(refs)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1, timeout=1.0)
+            for ref in ready:
+                rec = ray.get(ref)
+                done(rec)
+                bar.update(rec.frames)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def summary(man: Manifest) -> str:
+    """One line for the end of a run."""
+    size = sum(r.bytes for r in man.shards.values())
+    return json.dumps({"frames": man.frames_done, "shards": len(man.shards), "bytes": size, "complete": man.complete})

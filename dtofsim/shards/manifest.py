@@ -1,0 +1,149 @@
+"""`manifest.json`: the job that writes a shard directory and the shards it has finished.
+
+A shard is listed only after its file is complete and renamed into place, so a listed shard with
+a matching file checksum is finished and anything else is not (a run killed at any moment leaves
+at worst an unlisted file or a `.shard-*.h5.tmp`, which `--resume` redoes). The manifest itself
+is replaced atomically (temp file + fsync + rename) after every finished shard.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..atomic import atomic_write_text
+
+__all__ = [
+    "MANIFEST_NAME",
+    "Manifest",
+    "ShardRecord",
+    "file_sha256",
+    "job_id",
+    "shard_name",
+]
+
+MANIFEST_NAME = "manifest.json"
+MANIFEST_FORMAT = "dtofsim-shards-manifest"
+
+
+def shard_name(index: int) -> str:
+    """File name of shard `index` (5 digits: 100k shards before names stop sorting)."""
+    return f"shard-{index:05d}.h5"
+
+
+def temp_name(index: int) -> str:
+    """Where shard `index` is written before its rename; hidden and never matched by `*.h5`."""
+    return f".shard-{index:05d}.h5.tmp"
+
+
+def file_sha256(path: Path, block: int = 1 << 22) -> str:
+    """sha256 of a file's bytes, streamed."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(block):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def job_id(job: dict[str, Any]) -> str:
+    """sha256 of the canonical JSON of a job configuration (what shard content depends on)."""
+    return hashlib.sha256(json.dumps(job, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class ShardRecord:
+    """One finished shard: where its frames sit in the job, and two checksums.
+
+    `sha256` covers the file bytes (detects truncation and any flipped byte);
+    `content_sha256` covers the arrays and attributes except the command line, so it is equal
+    between runs that differ only in `--workers`, `--engine` or `--resume`.
+    """
+
+    name: str
+    index: int
+    first_frame: int
+    frames: int
+    bytes: int
+    sha256: str
+    content_sha256: str
+
+
+@dataclass
+class Manifest:
+    """The job configuration and the finished shards of one output directory."""
+
+    job: dict[str, Any]
+    frames_total: int
+    shard_size: int
+    shards: dict[str, ShardRecord] = field(default_factory=dict)
+    commands: list[str] = field(default_factory=list)  # every command that wrote here
+
+    @property
+    def job_id(self) -> str:
+        return job_id(self.job)
+
+    @property
+    def num_shards(self) -> int:
+        return -(-self.frames_total // self.shard_size)
+
+    def shard_range(self, index: int) -> tuple[int, int]:
+        """[first, end) global frame indices of shard `index`."""
+        first = index * self.shard_size
+        return first, min(first + self.shard_size, self.frames_total)
+
+    @property
+    def complete(self) -> bool:
+        return all(shard_name(i) in self.shards for i in range(self.num_shards))
+
+    @property
+    def frames_done(self) -> int:
+        return sum(r.frames for r in self.shards.values())
+
+    def to_json(self) -> str:
+        data = {
+            "format": MANIFEST_FORMAT,
+            "job_id": self.job_id,
+            "job": self.job,
+            "frames_total": self.frames_total,
+            "shard_size": self.shard_size,
+            "num_shards": self.num_shards,
+            "complete": self.complete,
+            "frames_done": self.frames_done,
+            "commands": self.commands,
+            "shards": {name: asdict(rec) for name, rec in sorted(self.shards.items())},
+        }
+        return json.dumps(data, indent=2, sort_keys=True) + "\n"
+
+    def save(self, directory: Path) -> None:
+        atomic_write_text(Path(directory) / MANIFEST_NAME, self.to_json())
+
+    @classmethod
+    def load(cls, directory: Path) -> Manifest:
+        """Read DIR/manifest.json; a clear ValueError naming the file when it is not one."""
+        path = Path(directory) / MANIFEST_NAME
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: no manifest (is this a dtofsim shard directory?)")
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise ValueError(f"{path}: not valid JSON ({err})") from err
+        if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
+            got = data.get("format") if isinstance(data, dict) else type(data).__name__
+            raise ValueError(f"{path}: field 'format' is {got!r}, expected {MANIFEST_FORMAT!r}")
+        try:
+            shards = {name: ShardRecord(**rec) for name, rec in data["shards"].items()}
+            man = cls(
+                job=data["job"],
+                frames_total=int(data["frames_total"]),
+                shard_size=int(data["shard_size"]),
+                shards=shards,
+                commands=list(data.get("commands", [])),
+            )
+        except (KeyError, TypeError) as err:
+            raise ValueError(f"{path}: missing or malformed field ({err})") from err
+        if data.get("job_id") != man.job_id:
+            raise ValueError(f"{path}: field 'job_id' {data.get('job_id')!r} does not match its 'job' (edited by hand?)")
+        return man

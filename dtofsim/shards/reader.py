@@ -1,0 +1,169 @@
+"""Read shards: open with a schema check, read one frame, turn it back into Frame + Measurement."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from ..frame import Frame
+from ..measurement import Measurement
+from .schema import DATASETS, FORMAT_NAME, REQUIRED_ATTRS, SchemaError, check_version
+from .writer import ContentHasher
+
+__all__ = ["attrs_dict", "format_components", "parse_components", "content_checksum", "open_shard", "read_frame", "to_frame", "to_measurement", "validate"]
+
+CACHE_BYTES = 8 << 20
+"""Per-file chunk cache: a few frames' chunks; enough for frame-wise random access."""
+
+
+def _py(value: Any) -> Any:
+    if isinstance(value, bytes):
+        return value.decode("utf-8")
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def parse_components(text: str) -> tuple[str, ...] | None:
+    """The `components` attribute: "" = the preset decides (None), "none" = (), else "od,sr,..."."""
+    if text == "":
+        return None
+    if text == "none":
+        return ()
+    return tuple(c for c in text.split(",") if c)
+
+
+def format_components(components: tuple[str, ...] | None) -> str:
+    """Inverse of `parse_components`."""
+    if components is None:
+        return ""
+    return ",".join(components) if components else "none"
+
+
+def attrs_dict(f: h5py.File) -> dict[str, Any]:
+    """File attributes as plain Python values."""
+    return {k: _py(v) for k, v in f.attrs.items()}
+
+
+def validate(f: h5py.File, where: str) -> None:
+    """Raise SchemaError (naming `where` and the field) unless `f` is a readable shard."""
+    fmt = _py(f.attrs.get("format"))
+    if fmt != FORMAT_NAME:
+        raise SchemaError(f"{where}: attribute format={fmt!r}, expected {FORMAT_NAME!r} (not a dtofsim shard)")
+    if "schema_version" not in f.attrs:
+        raise SchemaError(f"{where}: attribute schema_version missing")
+    check_version(_py(f.attrs["schema_version"]), where)
+    missing = [a for a in REQUIRED_ATTRS if a not in f.attrs]
+    if missing:
+        raise SchemaError(f"{where}: missing attributes {missing}")
+    n = int(f.attrs["num_frames"])
+    sizes: dict[str, int] = {}
+    for name, spec in DATASETS.items():
+        if name not in f:
+            if spec.required:
+                raise SchemaError(f"{where}: required dataset {name!r} missing")
+            continue
+        ds = f[name]
+        if not isinstance(ds, h5py.Dataset):
+            raise SchemaError(f"{where}: {name!r} is a {type(ds).__name__}, expected a dataset")
+        if ds.ndim != 1 + len(spec.dims) or ds.shape[0] != n:
+            raise SchemaError(f"{where}: dataset {name!r} has shape {ds.shape}, expected ({n}, {', '.join(map(str, spec.dims))})")
+        for dim, size in zip(spec.dims, ds.shape[1:], strict=True):
+            if isinstance(dim, int):
+                if size != dim:
+                    raise SchemaError(f"{where}: dataset {name!r} axis {dim} has size {size}")
+            elif dim in ("H", "W", "R", "C") and sizes.setdefault(dim, size) != size:
+                raise SchemaError(f"{where}: dataset {name!r} has {dim}={size}, other datasets have {sizes[dim]}")
+
+
+def open_shard(path: str | Path, cache_bytes: int = CACHE_BYTES) -> h5py.File:
+    """Open a shard read-only after a schema check; the caller closes it."""
+    import hdf5plugin  # noqa: F401  (registers the Blosc filter)
+
+    path = Path(path)
+    try:
+        f = h5py.File(path, "r", rdcc_nbytes=cache_bytes)
+    except OSError as err:
+        raise SchemaError(f"{path}: cannot be opened as HDF5 ({err})") from err
+    try:
+        validate(f, str(path))
+    except BaseException:
+        f.close()
+        raise
+    return f
+
+
+def read_frame(f: h5py.File, i: int, keys: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """Frame `i` of an open shard: every (or the named) dataset's slice; strings decoded."""
+    out: dict[str, Any] = {}
+    for name in keys or DATASETS:
+        if name not in f:
+            continue
+        value = f[name][i]
+        out[name] = _py(value) if DATASETS[name].dtype in ("str", "int64", "uint64") else value
+    return out
+
+
+def to_frame(rec: dict[str, Any]) -> Frame:
+    """The ground-truth Frame of a `read_frame` record."""
+    normals = rec.get("normals")
+    return Frame(
+        rgb=rec["rgb"],
+        depth=rec["depth"],
+        intrinsics=rec["intrinsics"],
+        albedo=rec.get("albedo"),
+        normals=None if normals is None else normals.astype(np.float32),
+        material=rec.get("material"),
+        source=rec.get("source", ""),
+        scene=json.loads(rec.get("scene_json", "null")),
+    )
+
+
+def to_measurement(rec: dict[str, Any]) -> Measurement:
+    """The stored Measurement of a `read_frame` record (NaN for fields the shard does not keep)."""
+    shape = rec["zone_depth"].shape
+    nan = np.full(shape, np.nan, np.float32)
+    return Measurement(
+        depth=rec["zone_depth"],
+        range=rec["zone_range"],
+        valid=rec["zone_valid"].astype(bool),
+        label=rec["zone_label"],
+        uv=rec["zone_uv"],
+        sigma=rec["zone_sigma"],
+        signal=rec["zone_signal"],
+        ambient=rec.get("zone_ambient", nan),
+        targets=rec.get("zone_targets", nan[..., None]),
+        image_shape=tuple(rec["rgb"].shape[:2]),
+        histogram=rec.get("zone_hist"),
+        config=rec.get("sim_config", ""),
+    )
+
+
+def content_checksum(f: h5py.File) -> str:
+    """Recompute the content checksum (see `ContentHasher`) by streaming every frame."""
+    hasher = ContentHasher()
+    for name, spec in DATASETS.items():
+        if name not in f:
+            continue
+        ds = f[name]
+        hasher.start(name, spec.dtype, ds.shape)
+        if spec.dtype == "str":
+            for value in ds.asstr()[:]:
+                hasher.update(name, value)
+        elif ds.chunks is None:
+            for row in ds[:]:
+                hasher.update(name, row)
+        else:
+            for i in range(ds.shape[0]):
+                hasher.update(name, ds[i])
+    for name in sorted(set(f) - set(DATASETS)):  # datasets added later by other tools are covered too
+        ds = f[name]
+        if isinstance(ds, h5py.Dataset) and ds.ndim >= 1 and ds.dtype.kind not in "OSU":
+            hasher.start(name, ds.dtype.str, ds.shape)
+            for i in range(ds.shape[0]):
+                hasher.update(name, ds[i])
+    return hasher.digest(attrs_dict(f))

@@ -1,0 +1,259 @@
+"""Write one shard: frames + measurements in, a complete `shard-XXXXX.h5` (or nothing) out.
+
+The file is written as `.shard-XXXXX.h5.tmp` and renamed only after it is closed and fsynced,
+so a crash never leaves a partial file under a shard name. Files are byte-reproducible: HDF5
+creation times are off (`track_times=False`), the library version bounds are fixed and nothing
+time-dependent is stored, so equal inputs and attributes give equal bytes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from ..atomic import fsync_dir
+from ..frame import Frame
+from .manifest import ShardRecord, file_sha256
+from ..measurement import Measurement
+from .schema import (
+    DATASETS,
+    DEFAULT_COMPRESSION,
+    FORMAT_NAME,
+    REQUIRED_ATTRS,
+    SCHEMA_VERSION,
+    UNHASHED_ATTRS,
+    compression_kwargs,
+    numpy_dtype,
+)
+
+__all__ = ["ContentHasher", "ShardWriter", "frame_record"]
+
+LIBVER = ("v110", "v110")
+SMALL_FRAME_BYTES = 4096
+"""Non-image per-frame datasets smaller than this are stored contiguous and uncompressed (a
+chunk per frame of a 3×3 matrix would cost more in chunk index than it holds)."""
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, bytes):
+        return value.decode("utf-8")
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return value
+
+
+class ContentHasher:
+    """The content checksum: sha256 of every dataset (frame by frame) and every attribute but
+    the command line. Writer and verifier stream through the same definition."""
+
+    def __init__(self) -> None:
+        self._data: dict[str, Any] = {}
+        self._meta: dict[str, tuple[str, tuple[int, ...]]] = {}
+
+    def start(self, name: str, dtype: str, shape: tuple[int, ...]) -> None:
+        self._data[name] = hashlib.sha256()
+        self._meta[name] = (dtype, tuple(int(s) for s in shape))
+
+    def update(self, name: str, value: Any) -> None:
+        h = self._data[name]
+        if self._meta[name][0] == "str":
+            raw = value.encode("utf-8") if isinstance(value, str) else bytes(value)
+            h.update(len(raw).to_bytes(8, "little"))
+            h.update(raw)
+        else:
+            h.update(np.ascontiguousarray(value, dtype=self._meta[name][0]).tobytes())
+
+    def digest(self, attrs: dict[str, Any]) -> str:
+        top = hashlib.sha256()
+        for key in sorted(attrs):
+            if key not in UNHASHED_ATTRS:
+                top.update(f"attr {key} {json.dumps(_jsonable(attrs[key]), sort_keys=True)}\n".encode())
+        for name in sorted(self._data):
+            dtype, shape = self._meta[name]
+            top.update(f"data {name} {dtype} {shape} {self._data[name].hexdigest()}\n".encode())
+        return top.hexdigest()
+
+
+def frame_record(
+    frame: Frame,
+    measurement: Measurement,
+    *,
+    frame_index: int,
+    frame_seed: int = 0,
+    mde_inv: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """One frame as the per-frame values of the shard datasets (optional ones only when present)."""
+    m = measurement
+    if tuple(m.image_shape) != frame.shape:
+        raise ValueError(
+            f"measurement.image_shape {tuple(m.image_shape)} does not match frame {frame.source!r} shape {frame.shape}"
+        )
+    rec: dict[str, Any] = {
+        "rgb": frame.rgb,
+        "depth": frame.depth,
+        "intrinsics": frame.intrinsics,
+        "zone_depth": m.depth,
+        "zone_range": m.range,
+        "zone_valid": m.valid,
+        "zone_label": m.label,
+        "zone_uv": m.uv,
+        "zone_sigma": m.sigma,
+        "zone_signal": m.signal,
+        "source": frame.source,
+        "scene_json": json.dumps(frame.scene, sort_keys=True, default=_jsonable),
+        "sim_config": m.config or "",
+        "frame_index": int(frame_index),
+        "frame_seed": int(frame_seed),
+    }
+    optional = {
+        "zone_ambient": m.ambient,
+        "zone_targets": m.targets,
+        "zone_hist": m.histogram,
+        "albedo": frame.albedo,
+        "normals": frame.normals,
+        "material": frame.material,
+        "mde_inv": mde_inv,
+    }
+    rec.update({k: v for k, v in optional.items() if v is not None})
+    return rec
+
+
+class ShardWriter:
+    """Append frames to a new shard of a known frame count; `close()` publishes it.
+
+    Use as a context manager: leaving the block by an exception deletes the temp file.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        num_frames: int,
+        attrs: dict[str, Any],
+        compression: str = DEFAULT_COMPRESSION,
+    ) -> None:
+        self.path = Path(path)
+        self.tmp = self.path.with_name(f".{self.path.name}.tmp")
+        self.num_frames = int(num_frames)
+        if self.num_frames < 1:
+            raise ValueError(f"num_frames={num_frames}: a shard holds at least one frame")
+        self.attrs = {"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, **attrs, "compression": compression}
+        missing = [a for a in REQUIRED_ATTRS if a not in self.attrs]
+        if missing:
+            raise ValueError(f"ShardWriter({self.path.name}): missing attributes {missing}")
+        self._filters = compression_kwargs(compression)
+        self._hasher = ContentHasher()
+        self._count = 0
+        self._keys: tuple[str, ...] | None = None
+        self._ds: dict[str, Any] = {}  # chunked datasets, written frame by frame
+        self._buffers: dict[str, Any] = {}  # small datasets, written whole at close
+        self.tmp.unlink(missing_ok=True)
+        self._file = h5py.File(self.tmp, "w", libver=LIBVER, track_order=True)
+        for key, value in self.attrs.items():
+            self._file.attrs[key] = value
+
+    def __enter__(self) -> ShardWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            self.abort()
+
+    def _create(self, rec: dict[str, Any]) -> None:
+        unknown = sorted(set(rec) - set(DATASETS))
+        if unknown:
+            raise ValueError(f"{self.path.name}: unknown datasets {unknown} (see dtofsim.shards.schema.DATASETS)")
+        for name in DATASETS:
+            if name not in rec:
+                continue
+            spec = DATASETS[name]
+            if spec.dtype == "str":
+                self._file.create_dataset(name, shape=(self.num_frames,), dtype=h5py.string_dtype("utf-8"), track_times=False)
+                self._hasher.start(name, "str", (self.num_frames,))
+                self._buffers[name] = [""] * self.num_frames
+                continue
+            arr = np.asarray(rec[name])
+            shape = (self.num_frames, *arr.shape)
+            dtype = numpy_dtype(spec)
+            kwargs: dict[str, Any] = {}
+            chunked = "H" in spec.dims or arr.size * dtype.itemsize >= SMALL_FRAME_BYTES
+            if chunked:
+                kwargs = {"chunks": (1, *arr.shape), **self._filters}
+            ds = self._file.create_dataset(name, shape=shape, dtype=dtype, track_times=False, **kwargs)
+            if chunked:
+                self._ds[name] = ds
+            else:
+                self._buffers[name] = np.zeros(shape, dtype)
+            self._hasher.start(name, spec.dtype, shape)
+        self._keys = tuple(k for k in DATASETS if k in rec)
+
+    def add(self, rec: dict[str, Any]) -> None:
+        """Write the next frame (a `frame_record`); all frames of a shard need the same keys and shapes."""
+        if self._count >= self.num_frames:
+            raise ValueError(f"{self.path.name}: already holds its {self.num_frames} frames")
+        if self._keys is None:
+            self._create(rec)
+        keys = tuple(k for k in DATASETS if k in rec)
+        if keys != self._keys:
+            diff = sorted(set(keys) ^ set(self._keys or ()))
+            raise ValueError(f"{self.path.name} frame {self._count}: datasets {diff} present in some frames only")
+        i = self._count
+        values = {}
+        for name in self._keys:  # check every shape before writing anything
+            value = rec[name]
+            if DATASETS[name].dtype != "str":
+                target = self._ds[name] if name in self._ds else self._buffers[name]
+                value = np.asarray(value, dtype=target.dtype)
+                if value.shape != target.shape[1:]:
+                    raise ValueError(
+                        f"{self.path.name} frame {i} ({rec.get('source', '')!r}): {name} has shape {value.shape}, "
+                        f"the shard's first frame had {target.shape[1:]}"
+                    )
+            values[name] = value
+        for name, value in values.items():
+            if name in self._ds:
+                self._ds[name][i] = value
+            else:
+                self._buffers[name][i] = value
+            self._hasher.update(name, value)
+        self._count += 1
+
+    def close(self) -> ShardRecord:
+        """Flush, fsync and rename into place; returns the record for the manifest."""
+        if self._count != self.num_frames:
+            self.abort()
+            raise ValueError(f"{self.path.name}: got {self._count} frames, expected {self.num_frames}")
+        for name, buf in self._buffers.items():
+            self._file[name][...] = buf
+        content = self._hasher.digest(self.attrs)
+        self._file.attrs["content_sha256"] = content  # lets a reader self-check without the manifest
+        self._file.close()
+        with open(self.tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        size = self.tmp.stat().st_size
+        digest = file_sha256(self.tmp)
+        os.replace(self.tmp, self.path)
+        fsync_dir(self.path.parent)
+        return ShardRecord(
+            name=self.path.name,
+            index=int(self.attrs["shard_index"]),
+            first_frame=int(self.attrs["first_frame"]),
+            frames=self.num_frames,
+            bytes=size,
+            sha256=digest,
+            content_sha256=content,
+        )
+
+    def abort(self) -> None:
+        """Drop the partial file."""
+        with contextlib.suppress(Exception):  # already closed
+            self._file.close()
+        self.tmp.unlink(missing_ok=True)

@@ -1,0 +1,143 @@
+"""DEPTHOR's dToF simulation (Xiang et al., "DEPTHOR: Depth Enhancement from a Practical
+Light-Weight dToF Sensor and RGB Image", ICCV 2025, §3.1 / supplementary; REFERENCE.md §3),
+re-implemented from the paper's description.
+
+One GT pixel per zone, read through a globally misaligned camera model, then edited by material
+errors and random anomalies. Two modes, chosen by the zone count (rows·cols ≤ 256 → "8x8"):
+
+* 8x8 (ZJU-L5-like): a square grid with random margins, ±1 px jitter and ±1.5° grid rotation;
+  global misalignment ±1.8° / ±24 px; a random block of 2–6 × 2–6 zones blanked; 5 % outliers
+  U(0, 10 m) (DEPTHOR's span, whatever `range.max_m`); 5 % dropped.
+* phone (40×30-like): one point per image block; misalignment ±0.9° / ±12 px; cut beyond 8.1 m;
+  points deeper than a depth quantile q ~ U(0.2, 0.4) shifted by 0–2 zone pitches; 80 % of dark
+  points (HSV V < 40/255) dropped; ~5 % dropped; 3 % gross errors d·U(0.5, 1.5) + U(0, 1).
+
+Material errors (both modes, where `frame.material` exists): windows (`transparent`) dropped with
+p 0.95; dark-diffuse surfaces that look bright in the RGB (material `dark`, V ≥ 0.5: the
+brightness is specular) → d·U(0.5, 1.5) + U(0, 1) with p 0.95. DEPTHOR also excludes floors, for
+which dtofsim has no class. Pixel constants are quoted at 640×480 and scale with the image height.
+
+Misalignment and the background shift move where the value is *read* (q); the point is reported
+at its nominal pixel p. A point is labelled CALIBRATION_SHIFT when the value read at q differs from
+the GT at p by more than max(5 cm, 5 %); every other edit carries its own `dtofsim.labels` code.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ... import labels as L
+from ...frame import Frame
+from ...materials import MATERIALS
+from ...measurement import Measurement
+from ...profile import SensorProfile
+from . import register
+from .common import block_centres, build_measurement, hsv_value, ref_scale, sample_nearest
+
+__all__ = ["MODES", "depthor"]
+
+MODES = ("8x8", "phone")
+MAX_ZONES_8X8 = 256
+MISALIGN = {"8x8": (1.8, 24.0), "phone": (0.9, 12.0)}  # (rotation deg, shift px at 640×480)
+P_MATERIAL = 0.95
+BRIGHT_V = 0.5
+DARK_V = 40.0 / 255.0
+SHIFT_TOL_M, SHIFT_TOL_REL = 0.05, 0.05
+
+
+def _rotate(uv: np.ndarray, centre: np.ndarray, deg: float) -> np.ndarray:
+    c, s = np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg))
+    rel = uv - centre
+    return centre + np.stack([c * rel[..., 0] - s * rel[..., 1], s * rel[..., 0] + c * rel[..., 1]], axis=-1)
+
+
+def _grid_8x8(frame: Frame, rows: int, cols: int, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    """Nominal pixels: square grid (step 85–100 % of the fitting pitch, random margins), rotated
+    ±1.5° about its centre, ±1 px jitter. Returns (Z, 2) uv and the step in px."""
+    h, w = frame.shape
+    step = min(h / rows, w / cols) * rng.uniform(0.85, 1.0)
+    x0 = rng.uniform(0.0, w - cols * step)
+    y0 = rng.uniform(0.0, h - rows * step)
+    gx, gy = np.meshgrid(x0 + (np.arange(cols) + 0.5) * step - 0.5, y0 + (np.arange(rows) + 0.5) * step - 0.5)
+    uv = np.stack([gx, gy], axis=-1).reshape(-1, 2)
+    uv = _rotate(uv, uv.mean(axis=0), rng.uniform(-1.5, 1.5))
+    return uv + rng.uniform(-1.0, 1.0, uv.shape) * ref_scale(frame), step
+
+
+@register("depthor")
+def depthor(frame: Frame, profile: SensorProfile, rng: np.random.Generator, *,
+            keep_histogram: bool = True, mode: str | None = None) -> Measurement:
+    """DEPTHOR-style measurement on the profile's zone grid; no histogram.
+
+    Args:
+        mode: "8x8" or "phone"; default by zone count (rows·cols ≤ 256 → "8x8").
+    """
+    rows, cols = profile.rows, profile.cols
+    n = rows * cols
+    mode = mode if mode is not None else ("8x8" if n <= MAX_ZONES_8X8 else "phone")
+    if mode not in MODES:
+        raise ValueError(f"mode: expected one of {list(MODES)}, got {mode!r}")
+    h, w = frame.shape
+    scale = ref_scale(frame)
+    centre = np.array([(w - 1) / 2, (h - 1) / 2])
+    if mode == "8x8":
+        p, step = _grid_8x8(frame, rows, cols, rng)
+        pitch = np.array([step, step])
+    else:
+        block = (h // rows, w // cols)
+        p = block_centres(frame.shape, rows, cols, block).reshape(-1, 2).astype(np.float64)
+        pitch = np.array([block[1], block[0]], np.float64)
+    rot_max, shift_max = MISALIGN[mode]
+    q = _rotate(p, centre, rng.uniform(-rot_max, rot_max)) + rng.uniform(-1.0, 1.0, 2) * shift_max * scale
+    d, inside = sample_nearest(frame.depth, q)
+    if mode == "phone":  # background shift (DEPTHOR phone mode): far points read 0–2 pitches away
+        quantile = rng.uniform(0.2, 0.4)
+        amount, angle = rng.uniform(0.0, 2.0), rng.uniform(0.0, 2 * np.pi)
+        ok = inside & (d > 0)
+        if ok.any():
+            far = ok & (d > np.quantile(d[ok], quantile))
+            q = np.where(far[:, None], q + amount * pitch * np.array([np.cos(angle), np.sin(angle)]), q)
+            d, inside = sample_nearest(frame.depth, q)
+    d = d.astype(np.float64)
+    gt_p, _ = sample_nearest(frame.depth, p)
+    valid = inside & (d > 0)
+    label = np.where(valid, L.ACCURATE, L.OUTSIDE_FOV).astype(np.uint8)
+    off = np.abs(d - gt_p) > np.maximum(SHIFT_TOL_M, SHIFT_TOL_REL * gt_p)
+    label[valid & off] = L.CALIBRATION_SHIFT
+
+    def drop(mask: np.ndarray, code: int) -> None:
+        hit = mask & valid
+        valid[hit] = False
+        label[hit] = code
+
+    def corrupt(mask: np.ndarray, value: np.ndarray, code: int) -> None:
+        hit = mask & valid
+        d[hit] = value[hit]
+        label[hit] = code
+
+    def gross() -> np.ndarray:
+        return d * rng.uniform(0.5, 1.5, n) + rng.uniform(0.0, 1.0, n)
+
+    if mode == "phone":
+        drop(d > 8.1, L.OUT_OF_RANGE)
+    v_q, _ = sample_nearest(hsv_value(frame.rgb), q)
+    if frame.material is not None:
+        mat, _ = sample_nearest(frame.material, q)
+        drop((mat == MATERIALS["transparent"]) & (rng.random(n) < P_MATERIAL), L.REGION_ABSENCE)
+        shiny = (mat == MATERIALS["dark"]) & (v_q >= BRIGHT_V)
+        corrupt(shiny & (rng.random(n) < P_MATERIAL), gross(), L.REGION_ERROR)
+    if mode == "8x8":
+        bh, bw = rng.integers(2, 7, 2)
+        i0 = rng.integers(0, max(rows - bh, 0) + 1)
+        j0 = rng.integers(0, max(cols - bw, 0) + 1)
+        ii, jj = np.divmod(np.arange(n), cols)
+        drop((ii >= i0) & (ii < i0 + bh) & (jj >= j0) & (jj < j0 + bw), L.REGION_ABSENCE)
+        u = rng.random(n)
+        corrupt(u < 0.05, np.maximum(rng.uniform(0.0, 10.0, n), 1e-3), L.RANDOM_NOISE)
+        drop((u >= 0.05) & (u < 0.10), L.RANDOM_BLANK)
+    else:
+        drop((v_q < DARK_V) & (rng.random(n) < 0.8), L.REGION_ABSENCE)
+        u = rng.random(n)
+        drop(u < 0.05, L.RANDOM_BLANK)
+        corrupt((u >= 0.05) & (u < 0.08), gross(), L.RANDOM_NOISE)
+    return build_measurement(frame, profile, depth_m=d, valid=valid, label=label, uv=p)

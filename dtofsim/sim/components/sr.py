@@ -1,0 +1,77 @@
+"""`sr`, specific regions (DEPTHOR++ §III-B): irregular masks, each an absence (no return) or an
+error (wrong value); where the frame has material masks they drive the regions physically:
+mirror → multipath (the reflected path is longer), transparent → loss or the surface behind,
+dark → loss."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from ... import labels as L
+from ...materials import MATERIALS
+from ..state import SimContext, ZoneState
+from .base import Component, register
+
+
+@lru_cache(maxsize=16)
+def _zone_centres(rows: int, cols: int) -> tuple[np.ndarray, np.ndarray]:
+    y, x = np.mgrid[0:rows, 0:cols]
+    return (x + 0.5).reshape(-1), (y + 0.5).reshape(-1)
+
+
+def irregular_mask(rows: int, cols: int, centre: np.ndarray, radius: float,
+                   harmonics: np.ndarray, phases: np.ndarray) -> np.ndarray:
+    """(rows·cols,) bool star-shaped blob: r(θ) = r0·(1 + Σ_k a_k cos(kθ + φ_k)), k = 2, 3, …"""
+    x, y = _zone_centres(rows, cols)
+    dx = x - centre[0]
+    dy = y - centre[1]
+    theta = np.arctan2(dy, dx)
+    k = np.arange(2, 2 + len(harmonics))
+    wobble = 1.0 + (harmonics[None, :] * np.cos(k[None, :] * theta[:, None] + phases[None, :])).sum(axis=1)
+    return np.hypot(dx, dy) <= radius * np.maximum(wobble, 0.2)
+
+
+@register("sr")
+class SpecificRegions(Component):
+    order = 10
+
+    def apply(self, state: ZoneState, ctx: SimContext, rng: np.random.Generator) -> None:
+        p = self.params
+        rows, cols = ctx.profile.rows, ctx.profile.cols
+        rl = ctx.profile.range
+        z = state.n_zones
+        # Material-driven regions (skipped on the transient path, where they arise physically).
+        u_mat = rng.random(z)
+        # The reflected scene is coherent: one extra path length per frame, varying a little
+        # from zone to zone (a virtual image behind the mirror), not independent noise.
+        extra = rng.uniform(*p.mirror_extra_m) * (1.0 + 0.05 * rng.standard_normal(z))
+        if state.sample_material is not None and not ctx.physics_multipath:
+            free = state.valid & (state.label == L.ACCURATE)
+            frac = p.min_material_fraction
+            mirror = free & (state.material_fraction(MATERIALS["mirror"]) >= frac)
+            state.set_range(mirror, np.minimum(state.range_m + extra, rl.max_m), L.MULTIPATH)
+            glass = free & ~mirror & (state.material_fraction(MATERIALS["transparent"]) >= frac)
+            state.invalidate(glass & (u_mat < p.p_transparent_loss), L.REGION_ABSENCE)
+            behind = glass & (u_mat >= p.p_transparent_loss)
+            state.set_range(behind, np.minimum(state.range_m + extra, rl.max_m), L.TRANSPARENT)
+            dark = free & ~mirror & ~glass & (state.material_fraction(MATERIALS["dark"]) >= frac)
+            state.invalidate(dark & (u_mat < p.p_dark_loss), L.REGION_ABSENCE)
+        # Random irregular regions.
+        n = int(rng.integers(0, p.max_regions + 1))
+        short = min(rows, cols)
+        for _ in range(n):  # a handful of regions per frame, each vectorised over zones
+            centre = rng.uniform([0, 0], [cols, rows])
+            radius = rng.uniform(*p.region_size) * short
+            harm = rng.uniform(-0.3, 0.3, size=3)
+            phase = rng.uniform(0, 2 * np.pi, size=3)
+            absent = rng.random() < p.p_absence
+            scale = rng.uniform(*p.error_scale, size=z)
+            offset = rng.uniform(0.0, p.error_offset_m, size=z)
+            mask = irregular_mask(rows, cols, centre, max(radius, 0.5), harm, phase) & state.valid
+            if absent:
+                state.invalidate(mask, L.REGION_ABSENCE)
+            else:
+                wrong = np.clip(state.range_m * scale + offset, rl.min_m, rl.max_m)
+                state.set_range(mask, wrong, L.REGION_ERROR)

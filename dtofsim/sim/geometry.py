@@ -1,0 +1,192 @@
+"""Zone geometry: the sensor's ray bundle, its pose, and ray–depth-map lookup.
+
+Pixel convention (OpenCV): pixel (x, y) has its centre at integer coordinates, so the pixel of a
+projected point (u, v) is (round(u), round(v)).
+
+Zone centres are spaced evenly in angle over the FoV (VL53L5CX: 45°/8 ≈ 5.6° per zone); each
+zone's iFoV is sampled by `samples × samples` stratified sub-rays covering `fill_factor` of the
+pitch. Directions are unit vectors in the sensor frame (x right, y down, z forward).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from ..profile import SensorProfile
+
+__all__ = ["ZoneRays", "lookup_depth", "nearest_pixel", "project", "rotation_matrix", "zone_rays"]
+
+
+def rotation_matrix(rotation_deg: tuple[float, float, float] | np.ndarray) -> np.ndarray:
+    """R = Rz·Ry·Rx from rotations about x, y, z in degrees."""
+    ax, ay, az = np.deg2rad(np.asarray(rotation_deg, np.float64))
+    cx, sx, cy, sy, cz, sz = np.cos(ax), np.sin(ax), np.cos(ay), np.sin(ay), np.cos(az), np.sin(az)
+    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+@dataclass(frozen=True)
+class ZoneRays:
+    """Ray bundle of one frame, in the sensor frame.
+
+    centre: (R, C, 3) unit direction of each zone's nominal centre (what the device reports along).
+    samples: (R·C, S, 3) unit sub-ray directions that sample each zone's (possibly perturbed) iFoV.
+    pitch_deg: (horizontal, vertical) angular zone pitch.
+    """
+
+    centre: np.ndarray
+    samples: np.ndarray
+    pitch_deg: tuple[float, float]
+
+
+def _angles_to_dirs(ax: np.ndarray, ay: np.ndarray) -> np.ndarray:
+    """Unit directions (tan ax, tan ay, 1)/‖·‖ for separable zone angles."""
+    tx, ty = np.tan(ax), np.tan(ay)
+    inv = 1.0 / np.sqrt(1.0 + tx * tx + ty * ty)
+    out = np.empty((*ax.shape, 3))
+    out[..., 0] = tx * inv
+    out[..., 1] = ty * inv
+    out[..., 2] = inv
+    return out
+
+
+@lru_cache(maxsize=64)
+def _base_offsets(rows: int, cols: int, samples: int, fill: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zone-centre indices and stratified sub-ray offsets, in units of the zone pitch."""
+    jc = (np.arange(cols) + 0.5) - cols / 2.0
+    ic = (np.arange(rows) + 0.5) - rows / 2.0
+    centre = np.stack(np.meshgrid(jc, ic), axis=-1)  # (R, C, 2) as (x, y)
+    s = ((np.arange(samples) + 0.5) / samples - 0.5) * fill
+    sub = np.stack(np.meshgrid(s, s), axis=-1).reshape(-1, 2)  # (S, 2)
+    return centre, sub
+
+
+@lru_cache(maxsize=64)
+def _nominal(rows: int, cols: int, fov: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    centre, _ = _base_offsets(rows, cols, 1, 1.0)
+    pitch = np.deg2rad(np.array(fov) / np.array([cols, rows]))
+    nominal = centre * pitch
+    return _angles_to_dirs(nominal[..., 0], nominal[..., 1]), pitch
+
+
+def zone_rays(profile: SensorProfile, *, shift_zones: tuple[float, float] = (0.0, 0.0),
+              roll_deg: float = 0.0, fov_scale: tuple[float, float] = (1.0, 1.0),
+              samples: int | None = None) -> ZoneRays:
+    """The zone ray bundle; `shift_zones`, `roll_deg` and `fov_scale` perturb the *sampled* iFoV
+    (the `od` component, DEPTHOR++ §III-B) while `centre` stays nominal."""
+    z = profile.zones
+    n = z.samples if samples is None else samples
+    centre, sub = _base_offsets(z.rows, z.cols, n, z.fill_factor)
+    centre_dirs, pitch = _nominal(z.rows, z.cols, tuple(z.fov_deg))
+    scale = pitch * np.asarray(fov_scale)
+    base = (centre + np.asarray(shift_zones)).reshape(-1, 1, 2)
+    ax = (base[..., 0] + sub[None, :, 0]) * scale[0]
+    ay = (base[..., 1] + sub[None, :, 1]) * scale[1]
+    if roll_deg:
+        c, s = np.cos(np.deg2rad(roll_deg)), np.sin(np.deg2rad(roll_deg))
+        ax, ay = ax * c - ay * s, ax * s + ay * c
+    return ZoneRays(centre_dirs, _angles_to_dirs(ax, ay), (float(np.rad2deg(pitch[0])), float(np.rad2deg(pitch[1]))))
+
+
+def project(points_cam: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pinhole projection of (..., 3) camera-frame points → (..., 2) pixel (x, y) and (...) z."""
+    z = points_cam[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = k[0, 0] * points_cam[..., 0] / z + k[0, 2]
+        y = k[1, 1] * points_cam[..., 1] / z + k[1, 2]
+    return np.stack([x, y], axis=-1), z
+
+
+@dataclass(frozen=True)
+class DepthHits:
+    """Where rays meet the ground-truth surface (flat arrays over rays).
+
+    pixel: (N,) flat pixel index, -1 where the ray leaves the image or the GT is unknown.
+    point: (N, 3) camera-frame surface point (the ray's point at its pixel's GT depth);
+    range_m: (N,) distance from the ray origin.
+    """
+
+    pixel: np.ndarray
+    point: np.ndarray
+    range_m: np.ndarray
+
+
+def lookup_depth(depth: np.ndarray, k: np.ndarray, origin: np.ndarray, dirs: np.ndarray,
+                 iterations: int = 2) -> DepthHits:
+    """Intersect rays from `origin` (camera frame) with the planar depth map.
+
+    Fixed-point iteration: project the ray's point at the current depth estimate, read the GT
+    there, move along the ray to that depth. Exact for a camera-centred ray (origin 0); for the
+    few-cm baselines of dToF modules two iterations bring the parallax error far below a pixel
+    except right at occlusion edges, where the sensor itself sees a mixed return anyway.
+    """
+    h, w = depth.shape
+    flat = depth.reshape(-1)
+    o = np.asarray(origin, np.float64)
+    d = dirs.reshape(-1, 3)
+    # start from the point at infinity (pure direction), i.e. the camera-centred answer
+    uv, _ = project(d, k)
+    pix = _pixel_index(uv, w, h)
+    zval = np.where(pix >= 0, flat[np.maximum(pix, 0)], 0.0)
+    if not np.any(o):
+        iterations = 0  # a camera-centred ray meets the depth map where it projects
+    for _ in range(iterations):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = (zval - o[2]) / d[:, 2]
+        pts = o + s[:, None] * d
+        uv, _ = project(pts, k)
+        pix2 = _pixel_index(uv, w, h)
+        ok = (pix2 >= 0) & (zval > 0)
+        pix = np.where(ok, pix2, pix)
+        zval = np.where(pix >= 0, flat[np.maximum(pix, 0)], 0.0)
+    pix = np.where(zval > 0, pix, -1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (zval - o[2]) / d[:, 2]  # distance along the unit ray to the GT depth of its pixel
+    point = o + s[:, None] * d
+    rng_m = np.where(pix >= 0, s, np.nan)
+    return DepthHits(pix, point, rng_m)
+
+
+def nearest_pixel(uv: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Integer (x, y) of the pixel holding each point of `uv` (..., 2), and whether it lies inside
+    an image of `shape` (H, W); pixel centres sit at integer coordinates, so x = round(u). x, y are
+    0 where the point is outside (or NaN), so they can index directly."""
+    h, w = shape[:2]
+    with np.errstate(invalid="ignore"):
+        x = np.floor(uv[..., 0] + 0.5)
+        y = np.floor(uv[..., 1] + 0.5)
+        inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)  # False for NaN
+    return np.where(inside, x, 0).astype(np.int64), np.where(inside, y, 0).astype(np.int64), inside
+
+
+def _pixel_index(uv: np.ndarray, w: int, h: int) -> np.ndarray:
+    """Flat pixel index of each point, -1 outside the image."""
+    x, y, inside = nearest_pixel(uv, (h, w))
+    return np.where(inside, y * w + x, -1)
+
+
+def normals_from_depth(depth: np.ndarray, k: np.ndarray, pixel: np.ndarray) -> np.ndarray:
+    """Unit surface normals at flat pixel indices from depth-map central differences.
+
+    For P(u, v) = z·K⁻¹(u, v, 1), ∂P/∂u × ∂P/∂v ∝ (fx·z_u, fy·z_v, −(z + (u−cx)·z_u + (v−cy)·z_v))
+    up to the factor z/(fx·fy); used for the cosθ term when a Frame has no normals. Only the
+    sampled pixels are touched.
+    """
+    h, w = depth.shape
+    ys, xs = np.divmod(np.maximum(pixel, 0), w)
+    flat = depth.reshape(-1)
+    x0, x1 = np.maximum(xs - 1, 0), np.minimum(xs + 1, w - 1)
+    y0, y1 = np.maximum(ys - 1, 0), np.minimum(ys + 1, h - 1)
+    z = flat[ys * w + xs].astype(np.float64)
+    zu = (flat[ys * w + x1] - flat[ys * w + x0]) / np.maximum(x1 - x0, 1)
+    zv = (flat[y1 * w + xs] - flat[y0 * w + xs]) / np.maximum(y1 - y0, 1)
+    fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
+    n = np.stack([fx * zu, fy * zv, -(z + (xs - cx) * zu + (ys - cy) * zv)], axis=-1)
+    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(norm > 0, n / norm, np.array([0.0, 0.0, -1.0]))

@@ -1,0 +1,118 @@
+"""Peak detection on per-zone photon histograms, with sub-bin refinement.
+
+What multizone dToF firmware does (VL53L5CX reports up to 4 targets with distance, sigma and
+signal; TMF8829 logs peak distance, signal and SNR): estimate the ambient floor, matched-filter
+the histogram with the pulse, take local maxima whose net counts clear an SNR threshold, refine
+each by a Gaussian (log-parabola) fit through the three bins around it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+
+from ..profile import SensorProfile
+
+__all__ = ["Peaks", "detect_peaks"]
+
+
+@dataclass(frozen=True)
+class Peaks:
+    """Up to K returns per zone, primary first (by the profile's `target_order`).
+
+    range_m, signal, sigma_m: (Z, K), NaN where no return; ambient: (Z,) estimated floor per bin.
+    """
+
+    range_m: np.ndarray
+    signal: np.ndarray
+    sigma_m: np.ndarray
+    ambient: np.ndarray
+
+    @property
+    def found(self) -> np.ndarray:
+        """(Z,) a primary return exists."""
+        return np.isfinite(self.range_m[:, 0])
+
+
+def detect_peaks(counts: np.ndarray, profile: SensorProfile) -> Peaks:
+    """Detect up to `photons.max_targets` peaks in each row of a (Z, B) count histogram."""
+    hs, ph = profile.histogram, profile.photons
+    z, b = counts.shape
+    k = ph.max_targets
+    sigma_b = hs.pulse_sigma_m / hs.bin_m
+    counts = counts.astype(np.float32, copy=False)
+    filt = gaussian_filter1d(counts, max(sigma_b, 0.5), axis=1, mode="nearest", truncate=3.0)
+    # A Gaussian peak of N counts and width σ (pulse σ convolved with the matched filter σ)
+    # has a filtered height N / (√(2π)·σ·√2); invert that to read net counts.
+    eff_sigma = math.sqrt(2.0) * max(sigma_b, 0.5)
+    gain = math.sqrt(2.0 * math.pi) * eff_sigma
+    window = 4.0 * eff_sigma
+    # Ambient floor: mean of the bins outside the strongest peak's window (firmware estimates
+    # ambient from bins without return; a trimmed mean costs O(B), no sort).
+    half = int(math.ceil(window))
+    rows = np.arange(z)
+    top1 = np.argmax(filt, axis=1)
+    span = np.arange(-half, half + 1)
+    idx = top1[:, None] + span[None, :]
+    in_range = (idx >= 0) & (idx < b)
+    inside = np.where(in_range, counts[rows[:, None], np.clip(idx, 0, b - 1)], 0.0).sum(axis=1, dtype=np.float64)
+    total = counts.sum(axis=1, dtype=np.float64)
+    n_out = b - in_range.sum(axis=1)
+    floor = np.where(n_out > 0, (total - inside) / np.maximum(n_out, 1), total / b)
+    floor32 = floor.astype(np.float32)[:, None]
+    # Candidates: the strongest bin, then repeatedly the strongest bin at least one pulse width
+    # away from those taken (non-maximum suppression by masking a small window: O(Z·K·window),
+    # no full-histogram sort); each must be a local maximum clearing the SNR threshold.
+    kk = min(k, b)
+    sep = max(2.0, 2.355 * eff_sigma)
+    sup = int(math.ceil(sep)) - 1
+    tops = [top1]
+    if kk > 1:
+        work = filt.copy()
+        offs = np.arange(-sup, sup + 1)
+        for _ in range(1, kk):
+            cols_ = np.clip(tops[-1][:, None] + offs[None, :], 0, b - 1)
+            work[rows[:, None], cols_] = -np.inf
+            tops.append(np.argmax(work, axis=1))
+    top = np.stack(tops, axis=1)
+    f_top = filt[rows[:, None], top]
+    net_top = (f_top - floor32) * gain
+    with np.errstate(invalid="ignore", divide="ignore"):
+        snr_top = net_top / np.sqrt(np.maximum(net_top + floor32 * window, 1e-12))
+    ok = (snr_top > ph.threshold_snr) & (net_top > ph.min_signal)
+    if kk > 1:  # the global maximum is a local one; later candidates must be checked
+        f_left = np.where(top > 0, filt[rows[:, None], np.maximum(top - 1, 0)], -np.inf)
+        f_right = np.where(top < b - 1, filt[rows[:, None], np.minimum(top + 1, b - 1)], -np.inf)
+        ok &= (f_top > f_left) & (f_top >= f_right) & np.isfinite(f_top)
+    # Gaussian fit through (b−1, b, b+1) of the filtered histogram: log-parabola vertex.
+    rows = rows[:, None]
+    f0 = filt[rows, top]
+    fm = filt[rows, np.maximum(top - 1, 0)]
+    fp = filt[rows, np.minimum(top + 1, b - 1)]
+    lf0, lfm, lfp = (np.log(np.maximum(v - floor[:, None], 1e-9)) for v in (f0, fm, fp))
+    den = lfm - 2.0 * lf0 + lfp
+    with np.errstate(invalid="ignore", divide="ignore"):
+        delta = np.where(den < 0, 0.5 * (lfm - lfp) / den, 0.0)
+    delta = np.clip(np.nan_to_num(delta), -0.5, 0.5)
+    rng_m = (top + delta + 0.5) * hs.bin_m
+    sig = (f0 - floor[:, None]) * gain
+    fl = floor[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # σ_r ≈ σ_pulse·√(N + 2·A·window)/N: shot-noise-limited timing of a Gaussian pulse.
+        sigma = hs.pulse_sigma_m * np.sqrt(np.maximum(sig, 1e-9) + 2.0 * fl * window) / np.maximum(sig, 1e-9)
+    rng_m = np.where(ok, rng_m, np.nan)
+    sig = np.where(ok, sig, np.nan)
+    sigma = np.where(ok, sigma, np.nan)
+    if ph.target_order == "strongest":
+        order = np.argsort(~ok, axis=1, kind="stable")  # keep strength order, suppressed last
+        rng_m, sig, sigma = (np.take_along_axis(a, order, axis=1) for a in (rng_m, sig, sigma))
+    else:
+        order = np.argsort(np.where(ok, rng_m, np.inf), axis=1, kind="stable")
+        rng_m, sig, sigma = (np.take_along_axis(a, order, axis=1) for a in (rng_m, sig, sigma))
+    if kk < k:
+        pad = np.full((z, k - kk), np.nan)
+        rng_m, sig, sigma = (np.concatenate([a, pad], axis=1) for a in (rng_m, sig, sigma))
+    return Peaks(rng_m, sig, sigma, floor)

@@ -1,0 +1,182 @@
+"""Histogram peak-return physics per zone (DEPTHOR++ §III-B "each zone returns the peak of its iFoV").
+
+`sample_zones` traces every sub-ray of every zone against the ground-truth depth at once;
+`histogram_returns` turns the sub-ray returns into photon histograms, counts them and detects
+peaks; `measure_from_transients` does the same from rendered (multipath) transients. Both paths
+end in `returns_to_state`, so GT-based and transient simulations share pulse, ambient, Poisson and
+peak detection exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import labels as L
+from ..frame import Frame
+from ..materials import MATERIALS
+from ..profile import SensorProfile
+from .geometry import ZoneRays, lookup_depth, normals_from_depth
+from .histogram import ambient_per_bin, clean_histogram, poisson_counts, splat_returns
+from .peaks import detect_peaks
+from .state import ZoneState
+
+__all__ = ["ZoneSamples", "histogram_returns", "ideal_returns", "measure_from_transients", "rgb_reflectance", "sample_zones"]
+
+
+@dataclass(frozen=True)
+class ZoneSamples:
+    """Ground truth seen by each sub-ray: (Z, S) arrays; range NaN where the ray sees no GT."""
+
+    range_m: np.ndarray
+    weight: np.ndarray
+    reflectance: np.ndarray
+    material: np.ndarray | None
+
+
+def rgb_reflectance(rgb: np.ndarray) -> np.ndarray:
+    """Reflectance proxy from sRGB when a frame has no albedo: linear luminance (Rec. 709).
+
+    A shaded image is not albedo, but its linear luminance orders dark and bright surfaces the
+    way the sensor's photon counts do (DVSR uses mean RGB the same way).
+    """
+    c = rgb.astype(np.float64) / 255.0
+    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    return lin @ np.array([0.2126, 0.7152, 0.0722])
+
+
+def _edge_gain(profile: SensorProfile) -> np.ndarray:
+    g = profile.zones.edge_gain
+    r, c = profile.rows, profile.cols
+    row = np.ones(r)
+    col = np.ones(c)
+    if r > 1:
+        row[[0, -1]] = g
+    if c > 1:
+        col[[0, -1]] = g
+    return np.outer(row, col).reshape(-1)
+
+
+def sample_zones(frame: Frame, profile: SensorProfile, rays: ZoneRays, rotation: np.ndarray,
+                 translation_m: np.ndarray) -> ZoneSamples:
+    """Trace all sub-rays (sensor pose `rotation`, `translation_m` in the camera frame) against
+    the GT depth; weight each hit by ρ·cosθ/r² / S (relative to a ρ = 1 plane at 1 m)."""
+    z, s, _ = rays.samples.shape
+    dirs = rays.samples.reshape(-1, 3) @ rotation.T
+    hits = lookup_depth(frame.depth, frame.intrinsics, translation_m, dirs)
+    pix = hits.pixel
+    hit = pix >= 0
+    safe = np.maximum(pix, 0)
+    if frame.albedo is not None:
+        refl = frame.albedo.reshape(-1)[safe].astype(np.float64)
+    else:
+        refl = rgb_reflectance(frame.rgb.reshape(-1, 3)[safe])
+    if frame.normals is not None:
+        n = frame.normals.reshape(-1, 3)[safe].astype(np.float64)
+    else:
+        n = normals_from_depth(frame.depth, frame.intrinsics, safe)
+    cos = np.abs(np.einsum("ij,ij->i", n, dirs))
+    r = hits.range_m
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = np.where(hit, refl * cos / np.square(r), 0.0) / s
+    w = w.reshape(z, s) * _edge_gain(profile)[:, None]
+    mat = frame.material.reshape(-1)[safe].reshape(z, s) if frame.material is not None else None
+    return ZoneSamples(np.where(hit, r, np.nan).reshape(z, s), w, np.where(hit, refl, np.nan).reshape(z, s), mat)
+
+
+def _empty_state(samples: ZoneSamples, profile: SensorProfile) -> ZoneState:
+    z = samples.range_m.shape[0]
+    nan = np.full(z, np.nan)
+    return ZoneState(range_m=nan.copy(), valid=np.zeros(z, bool), label=np.zeros(z, np.uint8),
+                     sigma_m=nan.copy(), signal=nan.copy(), ambient=np.zeros(z),
+                     targets_m=np.full((z, profile.photons.max_targets), np.nan), histogram=None,
+                     sample_range_m=samples.range_m, sample_weight=samples.weight,
+                     sample_material=samples.material)
+
+
+def histogram_returns(samples: ZoneSamples, profile: SensorProfile, rng: np.random.Generator,
+                      keep_histogram: bool = True) -> ZoneState:
+    """Sub-ray returns → (Z, B) expected histogram → Poisson counts → peaks → ZoneState."""
+    hs = profile.histogram
+    z, s = samples.range_m.shape
+    zone = np.repeat(np.arange(z), s)
+    returns = splat_returns(zone, samples.range_m.reshape(-1), samples.weight.reshape(-1), z, hs.bins, hs.bin_m)
+    return measure_returns(returns, samples, profile, rng, keep_histogram)
+
+
+def measure_returns(returns: np.ndarray, samples: ZoneSamples, profile: SensorProfile,
+                    rng: np.random.Generator, keep_histogram: bool = True) -> ZoneState:
+    """Shared tail of both physics paths: `returns` is (Z, B) relative return energy per bin."""
+    fin = np.isfinite(samples.reflectance)
+    n_fin = fin.sum(axis=1)
+    mean_refl = np.where(n_fin > 0, np.where(fin, samples.reflectance, 0.0).sum(axis=1) / np.maximum(n_fin, 1), 0.5)
+    expected = clean_histogram(returns, profile)
+    amb = ambient_per_bin(mean_refl, profile)
+    counts = poisson_counts(expected, amb, rng, profile.photons.gaussian_above)
+    peaks = detect_peaks(counts, profile)
+    st = _empty_state(samples, profile)
+    st.ambient = peaks.ambient
+    st.targets_m = peaks.range_m
+    found = peaks.found
+    st.range_m = peaks.range_m[:, 0].copy()
+    st.sigma_m = peaks.sigma_m[:, 0].copy()
+    st.signal = peaks.signal[:, 0].copy()
+    st.valid = found.copy()
+    st.histogram = counts.astype(np.float32) if keep_histogram else None
+    _label_physics(st, profile)
+    return st
+
+
+def _label_physics(st: ZoneState, profile: SensorProfile) -> None:
+    """Label missing returns by cause and reported returns that match no surface in the iFoV."""
+    rl = profile.range
+    fin = np.isfinite(st.sample_range_m)
+    n_fin = fin.sum(axis=1)
+    seen = n_fin > 0
+    gt_med = np.where(fin, st.sample_range_m, 0.0).sum(axis=1) / np.maximum(n_fin, 1)  # mean GT range
+    lost = ~st.valid
+    label = np.where(~seen, L.OUTSIDE_FOV, np.where((gt_med > rl.max_m) | (gt_med < rl.min_m), L.OUT_OF_RANGE, L.LOW_SIGNAL))
+    st.label = np.where(lost, label, L.ACCURATE).astype(np.uint8)
+    beyond = st.valid & ((st.range_m > rl.max_m) | (st.range_m < rl.min_m))
+    st.invalidate(beyond, L.OUT_OF_RANGE)
+    st.targets_m = np.where((st.targets_m > rl.max_m) | (st.targets_m < rl.min_m), np.nan, st.targets_m)
+    # A reported range far from every surface its sub-rays saw is a wrong value: multipath off
+    # a mirror, the background through glass, or a spurious (ambient) / mixed peak.
+    tol = np.maximum(3.0 * np.nan_to_num(st.sigma_m, nan=0.0), max(profile.histogram.pulse_sigma_m, profile.histogram.bin_m))
+    with np.errstate(invalid="ignore"):
+        gap = np.where(fin, np.abs(st.sample_range_m - st.range_m[:, None]), np.inf).min(axis=1)
+    off = st.valid & ~(gap <= tol)
+    wrong = np.full(st.n_zones, L.MIXED_EDGE, np.uint8)
+    wrong = np.where(st.material_fraction(MATERIALS["transparent"]) > 0, L.TRANSPARENT, wrong)
+    wrong = np.where(st.material_fraction(MATERIALS["mirror"]) > 0, L.MULTIPATH, wrong)
+    st.label = np.where(off, wrong, st.label).astype(np.uint8)
+
+
+def ideal_returns(samples: ZoneSamples, profile: SensorProfile) -> ZoneState:
+    """`ideal` preset: the exact GT range along each zone's centre ray, no noise (samples S = 1)."""
+    st = _empty_state(samples, profile)
+    r = samples.range_m[:, 0]
+    seen = np.isfinite(r)
+    rl = profile.range
+    inside = seen & (r >= rl.min_m) & (r <= rl.max_m)
+    st.range_m = np.where(inside, r, np.nan)
+    st.valid = inside
+    st.sigma_m = np.where(inside, 0.0, np.nan)
+    st.signal = np.where(inside, samples.weight[:, 0] * profile.photons.signal_at_1m, np.nan)
+    st.targets_m[:, 0] = st.range_m
+    st.label = np.where(~seen, L.OUTSIDE_FOV, np.where(inside, L.ACCURATE, L.OUT_OF_RANGE)).astype(np.uint8)
+    return st
+
+
+def measure_from_transients(transients: np.ndarray, samples: ZoneSamples, profile: SensorProfile,
+                            rng: np.random.Generator, keep_histogram: bool = True) -> ZoneState:
+    """Transient path: `transients` (rows, cols, bins) relative return energy per sensor bin,
+    rendered with multipath (mitransient; `dtofsim.renderers.transient.zone_transients`)."""
+    t = np.asarray(transients, np.float64)
+    want = (profile.rows, profile.cols, profile.histogram.bins)
+    if t.shape != want:
+        raise ValueError(f"transients: expected shape {want} (rows, cols, bins), got {t.shape}")
+    if not np.isfinite(t).all() or (t < 0).any():
+        raise ValueError("transients: values must be finite and non-negative")
+    return measure_returns(t.reshape(-1, want[2]), samples, profile, rng, keep_histogram)
