@@ -13,7 +13,22 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_output", "atomic_write_text", "fsync_dir"]
+__all__ = ["atomic_output", "atomic_write_text", "current_umask", "fsync_dir"]
+
+
+def current_umask() -> int:
+    """The process umask, read without changing it where Linux reports it (/proc), else by the
+    set-and-restore idiom."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def fsync_dir(path: Path) -> None:
@@ -38,8 +53,13 @@ def atomic_output(path: str | Path, suffix: str | None = None) -> Iterator[Path]
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix if suffix is None else suffix,
                                 dir=path.parent)
-    os.close(fd)
     tmp = Path(name)
+    try:
+        # mkstemp makes the file 0600; the result gets the mode a plain open() would give it
+        # (0666 minus the umask), so other users and tools on a shared machine can read it.
+        os.fchmod(fd, 0o666 & ~current_umask())
+    finally:
+        os.close(fd)
     try:
         yield tmp
         with open(tmp, "rb+") as f:
