@@ -21,6 +21,7 @@ import numpy as np
 from dtofsim.materials import MATERIALS
 
 from .camera import MI_TO_CV, Camera
+from .variant import single_thread
 
 __all__ = ["DARK_ALBEDO", "SPECULAR_ALBEDO", "Buffers", "material_of_flags", "render_buffers", "render_rgb",
            "shape_materials"]
@@ -103,7 +104,8 @@ def render_buffers(scene: Any, camera: Camera, *, units_to_m: float = 1.0) -> Bu
         )
     )
     integrator = mi.load_dict({"type": "aov", "aovs": "dd:depth,nn:sh_normal,al:albedo,si:shape_index"})
-    img = np.asarray(mi.render(scene, sensor=sensor, integrator=integrator, spp=1), dtype=np.float64)
+    with single_thread():  # the same bytes every run (see variant.single_thread)
+        img = np.asarray(mi.render(scene, sensor=sensor, integrator=integrator, spp=1), dtype=np.float64)
     dist, n_world, alb_rgb, raw_shape = img[..., 0], img[..., 1:4], img[..., 4:7], img[..., 7]
 
     shape_index = _shape_lookup(mi, scene, raw_shape)
@@ -152,6 +154,8 @@ def render_rgb(scene: Any, camera: Camera, *, spp: int, seed: int, max_depth: in
         )
     )
     integrator = mi.load_dict({"type": "path", "max_depth": int(max_depth)})
-    img = mi.render(scene, sensor=sensor, integrator=integrator, spp=int(spp), seed=int(seed))
+    with single_thread():  # film accumulation order fixed: same bytes every run (variant.single_thread)
+        img = mi.render(scene, sensor=sensor, integrator=integrator, spp=int(spp), seed=int(seed))
+        img = np.array(img, dtype=np.float32, copy=True)  # evaluated inside the one-thread block
     bmp = mi.Bitmap(img).convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True)
     return np.array(bmp, dtype=np.uint8, copy=True)

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from .camera import MI_TO_CV, Camera
+from .variant import single_thread
 
 __all__ = ["LASER_ID", "SPECULAR_ALPHA", "SUPERSAMPLE", "load_transient_scene", "zone_index", "zone_transients"]
 
@@ -186,8 +187,10 @@ def zone_transients(scene: Any, profile: Any, *, spp: int, seed: int, width: int
         "sampler": {"type": "independent", "sample_count": per_px},
     })
     integrator = mi.load_dict({"type": "transient_path", "max_depth": int(max_depth)})
-    _, transient = mi.render(loaded, sensor=sensor, integrator=integrator, spp=per_px, seed=int(seed) & 0xFFFFFFFF)
-    tr = np.asarray(transient, dtype=np.float64).mean(axis=-1).reshape(film_h * film_w, bins)
+    with single_thread():  # fixed accumulation order: same histograms every run (variant.single_thread)
+        _, transient = mi.render(loaded, sensor=sensor, integrator=integrator, spp=per_px, seed=int(seed) & 0xFFFFFFFF)
+        transient = np.asarray(transient, dtype=np.float64)
+    tr = transient.mean(axis=-1).reshape(film_h * film_w, bins)
     ok = idx >= 0
     out = np.zeros((rows * cols, bins))
     np.add.at(out, idx[ok], tr[ok])

@@ -2,7 +2,7 @@
 
 Why a subprocess: Dr.Jit loads whatever `libLLVM` it finds, and some versions (15/16) abort the
 whole process with an uncatchable `LLVM ERROR` the first time a kernel is compiled (see
-`shared/design/MACHINE.md`). So the LLVM variant is tried once in a child Python that renders a
+docs/INSTALL.md §2). So the LLVM variant is tried once in a child Python that renders a
 tiny scene; only if that child exits cleanly does the caller's process switch to it. The answer is
 cached per process (and in the environment, so worker processes do not probe again).
 """
@@ -13,9 +13,12 @@ import logging
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from functools import lru_cache
 
-__all__ = ["LLVM_VARIANT", "SCALAR_VARIANT", "choose_variant", "llvm_usable", "set_thread_count", "use_variant"]
+__all__ = ["LLVM_VARIANT", "SCALAR_VARIANT", "choose_variant", "llvm_usable", "set_thread_count", "single_thread",
+           "use_variant"]
 
 log = logging.getLogger(__name__)
 
@@ -101,3 +104,28 @@ def set_thread_count(n: int = 1) -> None:
     import drjit as dr
 
     dr.set_thread_count(int(n))
+
+
+@contextmanager
+def single_thread() -> Iterator[None]:
+    """Run the enclosed renders on one Dr.Jit thread, then restore the previous count.
+
+    Why: the LLVM backend splits a render's wavefront into blocks that its thread pool takes in
+    whatever order the threads get to them, and every sample is splatted into the film with an
+    atomic float add (the Gaussian filter also spreads it over neighbouring pixels). Float
+    addition is not associative, so with two or more threads the sum in a pixel depends on
+    scheduling and the low bits (and, after sRGB quantisation, a few uint8 values) change from
+    run to run; with one thread the blocks are summed in a fixed order and the bytes repeat
+    (docs/SHARDS.md, "Determinism and checksums"). Scalar variants are single-threaded anyway.
+    """
+    import drjit as dr
+
+    before = int(dr.thread_count())
+    if before == 1:
+        yield
+        return
+    dr.set_thread_count(1)
+    try:
+        yield
+    finally:
+        dr.set_thread_count(before)
