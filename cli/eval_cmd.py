@@ -1,4 +1,4 @@
-"""`dtofsim eval`: metrics of a checkpoint beside the baselines (REFERENCE.md §4)."""
+"""`dtofsim eval`: metrics of a checkpoint beside the baselines (docs/METRICS.md)."""
 
 from __future__ import annotations
 

@@ -1,9 +1,9 @@
 """Read histogram parameters off a real sensor log, to fill in a new sensor profile.
 
-Used for the README's worked example (a 16×16-zone ams TMF8829 profile from the real log in
-`shared/data/dtof/tmf8829-ams-log`): the bin width follows from the reported peak distance over
-the bin offset between the target peak and the optical-crosstalk peak (which sits at zero
-distance); the pulse FWHM, ambient floor and peak height are read off the same histograms.
+Used for the README's worked example (a 16×16-zone ams TMF8829 profile from a real JSON log of
+ams-OSRAM's tmf8829_json_logfile_viewer; docs/PROFILES.md §3): the bin width follows from the
+reported peak distance over the bin offset between the target peak and the optical-crosstalk peak
+(which sits at zero distance); the pulse FWHM, ambient floor and peak height are read off the same histograms.
 """
 
 from __future__ import annotations

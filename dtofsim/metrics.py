@@ -1,4 +1,4 @@
-"""Depth-completion metrics exactly as the field reports them (REFERENCE.md §4).
+"""Depth-completion metrics exactly as the field reports them (docs/METRICS.md).
 
 Every metric is computed **per image, then averaged over images**. Valid pixels are those with
 1e-3 < gt < 10 m; the prediction is clipped to [1e-3, 10] m first. Depths are planar metres.

@@ -1,8 +1,8 @@
 """Ablation configuration (`dtofsim ablate CONFIG`): a strict TOML schema → `AblationConfig`.
 
 An ablation answers "which part of the dToF simulation matters, for my sensor?" the way the
-DEPTHOR++ ablation table does (paper §IV, REFERENCE.md §1.2): every variant trains the same model
-on the same ground-truth frames simulated differently, and all are scored on one test set.
+DEPTHOR++ ablation table does (paper §IV, docs/PHYSICS.md §8.5): every variant trains the same
+model on the same ground-truth frames simulated differently, and all are scored on one test set.
 
 Sections (every key is checked; an unknown key is an error naming the file and the key):
 

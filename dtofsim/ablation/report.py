@@ -3,7 +3,7 @@ paper's layout, mean ± std over seeds) and results.png (bar plot).
 
 The header states the training simulations and the test simulation side by side, and warns
 loudly when a variant trains on the test simulation itself or on another sensor profile: both
-change what a row measures, and both are easy to miss (STYLE.md, "what to avoid").
+change what a row measures, and both are easy to miss.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ PAPER_ZJU_L5: dict[str, dict[str, float]] = {
     "w/o RA+OD": {"d1": 0.905, "d2": 0.965, "rel": 0.102, "rmse": 0.395, "log10": 0.045},
     "w/o OD+SR": {"d1": 0.780, "d2": 0.855, "rel": 0.191, "rmse": 0.641, "log10": 0.168},
 }
-"""DEPTHOR++ ablation table on the real ZJU-L5 test set (REFERENCE.md §1.2), for comparison only."""
+"""DEPTHOR++ ablation table on the real ZJU-L5 test set (docs/PHYSICS.md §8.5), for comparison."""
 
 
 def summarise(runs: list[dict[str, Any]], variants: list[str]) -> dict[str, dict[str, Any]]:
@@ -144,7 +144,7 @@ def markdown(cfg: AblationConfig, summary: dict[str, dict[str, Any]], baselines:
         lines.append(f"| {v.name} | {v.sim_label()} | {cells} |")
     n = max((summary[v.name]["d1"]["n"] for v in cfg.variants), default=0)
     lines += ["", f"Mean ± sample std over {n} seed(s); metrics per image, then averaged over the test images "
-              "(REFERENCE.md §4). Test set scored with each run's best-validation checkpoint."]
+              "(docs/METRICS.md §1). Test set scored with each run's best-validation checkpoint."]
     ref = cfg.variants[0].name
     sep = separation(summary, ref, "rmse")
     if sep:
@@ -163,7 +163,7 @@ def markdown(cfg: AblationConfig, summary: dict[str, dict[str, Any]], baselines:
     paper = [v.name for v in cfg.variants if v.name in PAPER_ZJU_L5]
     if paper:
         lines += ["", "For comparison only, the paper's table (DEPTHOR++ ablation, real ZJU-L5 test set, "
-                  "REFERENCE.md §1.2; not produced by this run):", "",
+                  "docs/PHYSICS.md §8.5; not produced by this run):", "",
                   f"| Variant | {cols} |", "|---|" + "---|" * len(TABLE_COLUMNS)]
         for name in paper:
             m = PAPER_ZJU_L5[name]

@@ -170,7 +170,7 @@ def write_shard(spec: GenerateSpec, out_dir: str | Path, index: int, command: st
 
 def _worker_init(progress_queue: Any = None) -> None:
     """Per worker process: one thread for the numeric libraries and the renderer (2 cores here
-    would otherwise be oversubscribed, MACHINE.md), and the progress channel."""
+    would otherwise be oversubscribed, docs/INSTALL.md §2), and the progress channel."""
     global _PROGRESS_QUEUE
     _PROGRESS_QUEUE = progress_queue
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLOSC_NTHREADS"):

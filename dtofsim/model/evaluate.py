@@ -1,4 +1,4 @@
-"""Evaluation of a trained model beside the classic baselines, in one table (REFERENCE.md §4).
+"""Evaluation of a trained model beside the classic baselines, in one table (docs/METRICS.md §5).
 
 Rows (all scored with `dtofsim.metrics`, per image then averaged over images):
 - model: the network on the sparse input as stored.

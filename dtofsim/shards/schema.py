@@ -2,8 +2,8 @@
 
 A shard is one HDF5 file of N frames with every dataset at the file root, first axis = frame,
 chunked one frame per chunk, so one random frame costs one decompression per dataset (the
-HDF5 table in MACHINE.md: 1.1 ms per frame with Blosc lz4). Plain h5py (+ `import hdf5plugin`
-for the Blosc filter) reads everything; docs/SHARDS.md is the user-facing description.
+HDF5 table in docs/INSTALL.md §4: 1.1 ms per frame with Blosc lz4). Plain h5py (+ `import
+hdf5plugin` for the Blosc filter) reads everything; docs/SHARDS.md is the user-facing description.
 
 Shape symbols: N frames, H×W RGB pixels, R×C zones, B histogram bins, K further targets.
 Depth is *planar* (z along the optical axis) in metres in the RGB camera frame; `zone_range`
@@ -33,7 +33,7 @@ SCHEMA_VERSION = "1.0"
 COMPRESSIONS = ("blosc-lz4", "blosc-zstd", "gzip", "lzf", "none")
 DEFAULT_COMPRESSION = "blosc-lz4"
 """Blosc lz4 + byte shuffle: about gzip's size at 25× its write speed and 14× its read speed
-(MACHINE.md: 93 MB vs 94 MB, 1.3 GB/s write, 2.8 GB/s read)."""
+(docs/INSTALL.md §4: 93 MB vs 94 MB, 1.3 GB/s write, 2.8 GB/s read)."""
 
 
 class SchemaError(ValueError):

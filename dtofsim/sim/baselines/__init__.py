@@ -1,4 +1,4 @@
-"""Public dToF simulations re-implemented as baselines for ablations (REFERENCE.md §3).
+"""Public dToF simulations re-implemented as baselines for ablations (docs/BASELINES.md).
 
 Each module registers one function `(frame, profile, rng, *, keep_histogram) -> Measurement`
 under its preset name.

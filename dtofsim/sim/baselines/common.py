@@ -1,5 +1,5 @@
 """Shared pieces of the baseline simulations: zone pixel blocks, nearest-pixel sampling and
-assembling a `Measurement` from per-zone arrays (REFERENCE.md §3).
+assembling a `Measurement` from per-zone arrays (docs/BASELINES.md).
 
 The public simulators work on the RGB image grid, not on sensor rays: a zone is a block of
 pixels (Deltar, DVSR) or one sampled pixel (MIPI, DEPTHOR). Their pixel constants are quoted at

@@ -1,6 +1,6 @@
 """Deltar's L5 simulation (Li et al., "DELTAR: Depth Estimation from a Light-weight ToF Sensor
-and RGB Image", ECCV 2022, §4 / supplementary; REFERENCE.md §3), re-implemented from the paper's
-description.
+and RGB Image", ECCV 2022, §4 / supplementary; docs/BASELINES.md §1–2), re-implemented from the
+paper's description.
 
 Each zone is a square block of RGB pixels (evaluation: 8×8 blocks of 56 px centred in 640×480).
 The sensor is modelled as the histogram of the GT depth inside the block (4 cm bins over the

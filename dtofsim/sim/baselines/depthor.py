@@ -1,5 +1,5 @@
 """DEPTHOR's dToF simulation (Xiang et al., "DEPTHOR: Depth Enhancement from a Practical
-Light-Weight dToF Sensor and RGB Image", ICCV 2025, §3.1 / supplementary; REFERENCE.md §3),
+Light-Weight dToF Sensor and RGB Image", ICCV 2025, §3.1 / supplementary; docs/BASELINES.md §5),
 re-implemented from the paper's description.
 
 One GT pixel per zone, read through a globally misaligned camera model, then edited by material

@@ -1,5 +1,5 @@
 """DVSR's dToF simulation (Sun et al., "Consistent Direct Time-of-Flight Video Depth
-Super-Resolution", CVPR 2023, §3 / supplementary; REFERENCE.md §3), re-implemented from the
+Super-Resolution", CVPR 2023, §3 / supplementary; docs/BASELINES.md §4), re-implemented from the
 paper's description.
 
 The image is split into blocks (16×16 px at 640×480 → 40×30 zones). Each zone's histogram has

@@ -1,6 +1,6 @@
 """The MIPI 2022 RGB+ToF depth completion challenge's spot simulation (Sun et al., "MIPI 2022
-Challenge on RGB+ToF Depth Completion: Dataset and Report", ECCV Workshops 2022; REFERENCE.md §3),
-re-implemented from the report's description.
+Challenge on RGB+ToF Depth Completion: Dataset and Report", ECCV Workshops 2022;
+docs/BASELINES.md §3), re-implemented from the report's description.
 
 A staggered grid of spots (every other row offset by half a stride) is placed on the image with
 a random stride and a random centre offset, bent by a pincushion distortion r_d = r_u + k·r_u³,
