@@ -7,30 +7,7 @@ import sys
 
 import click
 
-
-def _resolution(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[int, int] | None:
-    if value is None:
-        return None
-    try:
-        w, h = (int(v) for v in value.lower().split("x"))
-    except ValueError:
-        raise click.BadParameter(f"expected WxH such as 640x480, got {value!r}") from None
-    if w < 1 or h < 1:
-        raise click.BadParameter(f"sizes must be positive, got {value!r}")
-    return (w, h)
-
-
-def _components(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[str, ...] | None:
-    if value is None:
-        return None
-    parts = tuple(p.strip() for p in value.split(",") if p.strip())
-    if parts in ((), ("none",)):
-        return ()
-    allowed = ("od", "sr", "ce", "ra")
-    bad = [p for p in parts if p not in allowed]
-    if bad:
-        raise click.BadParameter(f"unknown component(s) {bad}; choose from {','.join(allowed)} (or 'none')")
-    return parts
+from .options import parse_components, parse_resolution
 
 
 def _command_line(ctx: click.Context) -> str:
@@ -60,7 +37,7 @@ def _command_line(ctx: click.Context) -> str:
 @click.option("--frames", type=int, required=True, help="number of frames to generate.")
 @click.option("--seed", type=int, required=True, help="root seed; frame i uses SeedSequence([seed, i]).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="output directory (shards + manifest.json).")
-@click.option("--resolution", callback=_resolution, default=None,
+@click.option("--resolution", callback=parse_resolution, default=None,
               help="WxH of the frames [default: 640x480 for rendered sources, native for datasets].")
 @click.option("--shard-size", type=int, default=32, show_default=True, help="frames per shard file.")
 @click.option("--workers", type=int, default=1, show_default=True, help="parallel processes (local) or CPUs of a local Ray.")
@@ -68,7 +45,7 @@ def _command_line(ctx: click.Context) -> str:
               help="local process pool, or one Ray task per shard.")
 @click.option("--address", default=None, help="Ray cluster address (with --engine ray); default starts a local Ray.")
 @click.option("--preset", default=None, help="simulation preset (dtofsim simulate --help lists them) [default: depthor++].")
-@click.option("--components", callback=_components, default=None,
+@click.option("--components", callback=parse_components, default=None,
               help="realism components on top of physics, e.g. od,sr,ce,ra ('none' for physics only); excludes --preset.")
 @click.option("--datasets-file", type=click.Path(dir_okay=False), default=None, help="datasets TOML for dataset sources.")
 @click.option("--resume", is_flag=True, help="finish an interrupted job in --out: keep verified shards, redo the rest.")

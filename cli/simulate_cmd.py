@@ -13,11 +13,7 @@ from dtofsim.atomic import atomic_output
 from dtofsim.labels import LABELS
 from dtofsim.sim.simulate import PRESETS
 
-
-def _components(ctx: click.Context, param: click.Parameter, value: str | None) -> set[str] | None:
-    if value is None:
-        return None
-    return {c.strip() for c in value.split(",") if c.strip()}
+from .options import parse_components, parse_resolution
 
 
 @click.command()
@@ -28,28 +24,21 @@ def _components(ctx: click.Context, param: click.Parameter, value: str | None) -
 @click.option("--seed", type=int, default=0, show_default=True, help="root seed (0 is a seed).")
 @click.option("--preset", type=click.Choice(sorted(PRESETS)), default="depthor++", show_default=True,
               help="simulation preset: " + "; ".join(f"{k}: {v.doc}" for k, v in PRESETS.items()))
-@click.option("--components", callback=_components, default=None,
+@click.option("--components", callback=parse_components, default=None,
               help="comma list of realism components on top of the preset (od,sr,ce,ra); empty string for none.")
-@click.option("--resolution", default=None, help="WxH of the RGB frame [default: the source's].")
+@click.option("--resolution", callback=parse_resolution, default=None, help="WxH of the RGB frame [default: the source's].")
 @click.option("--datasets-file", type=click.Path(dir_okay=False), default=None, help="datasets TOML for dataset sources.")
 @click.option("--out", type=click.Path(dir_okay=False), default=None, help="write the Measurement and Frame arrays to this .npz.")
 @click.option("--preview", type=click.Path(dir_okay=False), default=None, help="write a preview panel PNG.")
-def simulate(sensor: str, source: str, index: int, seed: int, preset: str, components: set[str] | None,
-             resolution: str | None, datasets_file: str | None, out: str | None, preview: str | None) -> None:
+def simulate(sensor: str, source: str, index: int, seed: int, preset: str, components: tuple[str, ...] | None,
+             resolution: tuple[int, int] | None, datasets_file: str | None, out: str | None, preview: str | None) -> None:
     """Simulate one frame and print what the zones returned, by label."""
     import dtofsim
     from dtofsim.generate.sources import open_source
 
-    res = None
-    if resolution:
-        try:
-            w, h = (int(x) for x in resolution.lower().split("x"))
-        except ValueError:
-            raise click.BadParameter(f"expected WxH, e.g. 320x240, got {resolution!r}", param_hint="--resolution") from None
-        res = (w, h)
     try:
         profile = dtofsim.load_profile(sensor)
-        src = open_source(source, root_seed=seed, resolution=res, datasets_file=datasets_file)
+        src = open_source(source, root_seed=seed, resolution=resolution, datasets_file=datasets_file)
         frame, _ = src.frame(index)
         m = dtofsim.simulate(frame, profile, seed=seed, sample_id=index, preset=preset, components=components)
     except (ValueError, FileNotFoundError) as exc:

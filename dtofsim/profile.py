@@ -16,6 +16,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, get_type_hints
 
+from .fields import ProfileError, spec
+from .sim.components import COMPONENTS
+
 __all__ = [
     "SPEED_OF_LIGHT_M_S",
     "ProfileError",
@@ -29,17 +32,6 @@ __all__ = [
 SPEED_OF_LIGHT_M_S = 299_792_458.0
 
 
-class ProfileError(ValueError):
-    """A sensor profile is malformed: the message names the file, the field and what was expected."""
-
-
-def spec(unit: str, doc: str, *, default: Any = dataclasses.MISSING, lo: float | None = None,
-         hi: float | None = None, length: int | None = None, choices: tuple[str, ...] | None = None) -> Any:
-    """Declare a profile field with its unit, meaning and admissible range."""
-    meta = {"unit": unit, "doc": doc, "lo": lo, "hi": hi, "length": length, "choices": choices}
-    if default is dataclasses.MISSING:
-        return field(metadata=meta)
-    return field(default=default, metadata=meta)
 
 
 # --------------------------------------------------------------------------------------------
@@ -73,6 +65,9 @@ class RangeLimits:
 
     min_m: float = spec("m", "nearest reportable return", default=0.02, lo=0.0, hi=100)
     max_m: float = spec("m", "farthest reportable return (maximum reception time)", lo=0.05, hi=500)
+    reports: str = spec("-", "what the device reports per zone: 'radial' distance along the zone's centre ray, or "
+                        "'perpendicular' distance along the sensor axis (radial·cos of the zone angle); state the source in the TOML",
+                        default="radial", choices=("radial", "perpendicular"))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -110,56 +105,52 @@ class Photons:
 
 
 @dataclass(frozen=True, kw_only=True)
-class OverallDistribution:
-    """`od`: grid translation/rotation within the iFoV, roughly defined FoV (§III-B, Tab. ablation)."""
+class RangeNoise:
+    """Range errors beyond shot noise (timing jitter, TDC quantisation, drift, calibration residuals).
 
-    max_shift_zones: float = spec("zone pitch", "maximum random translation of the sampled grid, per axis", default=0.5, lo=0.0, hi=4.0)
-    max_rotation_deg: float = spec("deg", "maximum random roll of the sampled grid about the optical axis", default=1.5, lo=0.0, hi=45)
-    fov_jitter: float = spec("1", "relative random change of the true FoV per axis (roughly defined FoV)", default=0.03, lo=0.0, hi=0.5)
+    Applied as a per-zone shift of the zone's time axis before peak detection, so the histogram
+    carries the same error as the reported range; the reported σ adds the random part in
+    quadrature. All zero by default: a profile without `[noise]` simulates shot noise only.
+    """
 
-
-@dataclass(frozen=True, kw_only=True)
-class SpecificRegions:
-    """`sr`: irregular masks that are absences or errors; materials drive them where known (§III-B)."""
-
-    max_regions: int = spec("regions", "random irregular regions per frame (0 … max)", default=3, lo=0, hi=64)
-    region_size: tuple[float, float] = spec("1", "region radius range as a fraction of the zone grid's shorter side", default=(0.08, 0.25), length=2, lo=0.0, hi=1.0)
-    p_absence: float = spec("1", "probability that a random region is an absence (else an error region)", default=0.5, lo=0.0, hi=1.0)
-    error_scale: tuple[float, float] = spec("1", "error region: d·U(a, b) + U(0, offset_m)", default=(0.5, 1.5), length=2, lo=0.0, hi=10.0)
-    error_offset_m: float = spec("m", "error region additive offset bound", default=1.0, lo=0.0, hi=100)
-    mirror_extra_m: tuple[float, float] = spec("m", "mirror zones read the reflected path: d + U(a, b)", default=(0.3, 2.0), length=2, lo=0.0, hi=100)
-    p_transparent_loss: float = spec("1", "transparent zones: probability of loss (else the surface behind, d + U(mirror_extra_m))", default=0.5, lo=0.0, hi=1.0)
-    p_dark_loss: float = spec("1", "dark-material zones: probability of loss", default=0.8, lo=0.0, hi=1.0)
-    min_material_fraction: float = spec("1", "zone counts as mirror/glass/dark when at least this share of its iFoV is", default=0.3, lo=0.0, hi=1.0)
+    enabled: bool = spec("-", "switch the whole section off without editing its values", default=True)
+    floor_m: float = spec("m", "σ of a random range error present at every range (timing jitter, quantisation)", default=0.0, lo=0.0, hi=10.0)
+    growth: float = spec("m/m", "σ of a random range error proportional to range (clock jitter ∝ time of flight); adds in quadrature to floor_m", default=0.0, lo=0.0, hi=1.0)
+    frame_drift_m: float = spec("m", "σ of a random offset shared by all zones of one frame (per-frame drift)", default=0.0, lo=0.0, hi=10.0)
+    bias_m: float = spec("m", "constant range offset of every zone (calibration residual)", default=0.0, lo=-10.0, hi=10.0)
+    gain: float = spec("1", "relative range scale error of every zone: range·(1 + gain)", default=0.0, lo=-0.5, hi=0.5)
+    zone_offset_m: float = spec("m", "σ of a fixed per-zone offset (calibration residual), drawn once per device from device_seed", default=0.0, lo=0.0, hi=10.0)
+    zone_gain: float = spec("1", "σ of a fixed per-zone relative scale error, drawn once per device from device_seed", default=0.0, lo=0.0, hi=0.5)
+    device_seed: int = spec("-", "seed of the fixed per-zone offsets and gains (one physical device)", default=0, lo=0, hi=2**31 - 1)
+    walk_m: float = spec("m", "reflectance-dependent range walk: + walk_m·log2(0.5/ρ) for a zone of mean reflectance ρ (darker reads farther when > 0)", default=0.0, lo=-1.0, hi=1.0)
 
 
 @dataclass(frozen=True, kw_only=True)
-class CalibrationError:
-    """`ce`: background points shifted after projection (§III-B); optional physical extrinsic error."""
+class Firmware:
+    """The device's own validity rules, which turn weak or noisy returns into "missing".
 
-    percentile_range: tuple[float, float] = spec("%", "GT depth percentile that separates background, drawn uniformly", default=(20.0, 40.0), length=2, lo=0.0, hi=100.0)
-    max_shift_zones: float = spec("zone pitch", "background shift magnitude, uniform in [0, max]", default=2.0, lo=0.0, hi=10.0)
-    physical: bool = spec("-", "also perturb the extrinsics used for projection (parallax follows from geometry)", default=False)
-    max_rotation_error_deg: float = spec("deg", "physical mode: rotation error bound per axis", default=1.0, lo=0.0, hi=10.0)
-    max_translation_error_m: float = spec("m", "physical mode: translation error bound per axis", default=0.01, lo=0.0, hi=0.5)
+    Modelled on ST's VL53L5CX target status (UM2884): 5 and 9 valid, 3 sigma too high, 10 range
+    valid but no target at the previous range (a temporal-consistency rule), 255 no target.
+    Permissive by default.
+    """
 
-
-@dataclass(frozen=True, kw_only=True)
-class RandomAnomalies:
-    """`ra`: ≈5 % noise points uniform in the detection range and ≈5 % blanks (§III-B)."""
-
-    noise_fraction: float = spec("1", "share of valid zones replaced by U(min_m, max_m)", default=0.05, lo=0.0, hi=1.0)
-    blank_fraction: float = spec("1", "share of valid zones blanked", default=0.05, lo=0.0, hi=1.0)
+    enabled: bool = spec("-", "switch the whole section off without editing its values", default=True)
+    max_sigma_m: float = spec("m", "returns whose reported σ exceeds this are rejected (ST status 3)", default=1000.0, lo=0.0, hi=1000.0)
+    consecutive: bool = spec("-", "a return must also have been detected in the previous frame (ST status 10); modelled as an "
+                             "independent re-test of the detection threshold at the same expected signal", default=False)
 
 
-@dataclass(frozen=True, kw_only=True)
-class Realism:
-    """Parameters of the four realism components (each switchable per preset / `components=`)."""
+def _realism_section() -> type:
+    """The `[realism]` table: one sub-table per registered component, declared in its own file
+    (`dtofsim.sim.components.<name>`), so a new component needs no edit here."""
+    fields = [(name, cls.params_class, field(default_factory=cls.params_class)) for name, cls in COMPONENTS.items()]
+    realism = dataclasses.make_dataclass("Realism", fields, frozen=True, kw_only=True)
+    realism.__module__ = __name__
+    realism.__doc__ = "Parameters of the realism components (each switchable per preset / `components=`)."
+    return realism
 
-    od: OverallDistribution = field(default_factory=OverallDistribution)
-    sr: SpecificRegions = field(default_factory=SpecificRegions)
-    ce: CalibrationError = field(default_factory=CalibrationError)
-    ra: RandomAnomalies = field(default_factory=RandomAnomalies)
+
+Realism = _realism_section()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -182,6 +173,8 @@ class SensorProfile:
     range: RangeLimits = field(default_factory=RangeLimits)  # type: ignore[arg-type]
     histogram: Histogram = field(default_factory=Histogram)  # type: ignore[arg-type]
     photons: Photons = field(default_factory=Photons)  # type: ignore[arg-type]
+    noise: RangeNoise = field(default_factory=RangeNoise)
+    firmware: Firmware = field(default_factory=Firmware)
     realism: Realism = field(default_factory=Realism)
     camera: Camera = field(default_factory=Camera)
     reference: str = spec("-", "datasheet, paper or log the values come from", default="")
@@ -300,12 +293,8 @@ def _cross_check(p: SensorProfile, where: str) -> None:
             f"bins·bin_width = {span_m:.3f} m; raise histogram.bins or histogram.bin_width_ps")
     if p.range.min_m >= p.range.max_m:
         raise ProfileError(f"{where}: field 'range.min_m': {p.range.min_m} must be below range.max_m = {p.range.max_m}")
-    for name, (a, b) in {"realism.sr.region_size": p.realism.sr.region_size,
-                         "realism.sr.error_scale": p.realism.sr.error_scale,
-                         "realism.sr.mirror_extra_m": p.realism.sr.mirror_extra_m,
-                         "realism.ce.percentile_range": p.realism.ce.percentile_range}.items():
-        if a > b:
-            raise ProfileError(f"{where}: field '{name}': expected [low, high] with low ≤ high, got [{a}, {b}]")
+    for name, cls in COMPONENTS.items():
+        cls.check(getattr(p.realism, name), where)
 
 
 def profile_from_toml_text(text: str, where: str = "<text>") -> SensorProfile:

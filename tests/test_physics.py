@@ -121,7 +121,7 @@ def test_sparse_map_places_points_at_their_pixels() -> None:
 
 
 def test_transient_physics_needs_a_scene() -> None:
-    with pytest.raises(ValueError, match="needs scene="):
+    with pytest.raises(ValueError, match="needs transients="):
         _sim(plane_frame(1.0), physics="transient")
     with pytest.raises(ValueError, match="physics"):
         _sim(plane_frame(1.0), physics="magic")

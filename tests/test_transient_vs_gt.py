@@ -14,7 +14,7 @@ import pytest
 
 import dtofsim
 from dtofsim import labels as L
-from dtofsim.renderers import llvm_usable, render_scene
+from dtofsim.renderers import llvm_usable, render_scene, zone_transients
 from scenekit import TILTED_MIRROR, diffuse_plane, scene_xml
 
 pytestmark = pytest.mark.skipif(not llvm_usable(), reason="transient rendering needs llvm_ad_rgb (no usable LLVM)")
@@ -27,8 +27,10 @@ def _both(tmp_path: Path, shapes: str) -> tuple[dtofsim.Frame, dtofsim.Measureme
     path.write_text(scene_xml(shapes, W, H, fov_deg=70))
     frame = render_scene(path, W, H, spp=4)
     gt = dtofsim.simulate(frame, "vl53l5cx", seed=0, preset="physical")
-    tr = dtofsim.simulate(frame, "vl53l5cx", seed=0, preset="physical", physics="transient", scene=path,
-                          transient_spp=2048)
+    profile = dtofsim.load_profile("vl53l5cx")
+    transients = zone_transients(path, profile, spp=2048, seed=0, width=frame.width, height=frame.height,
+                                 intrinsics=frame.intrinsics)
+    tr = dtofsim.simulate(frame, profile, seed=0, preset="physical", physics="transient", transients=transients)
     return frame, gt, tr
 
 

@@ -39,9 +39,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from ..sim.presets import PRESETS, all_components, resolve
+
 __all__ = ["AblationConfig", "ConfigError", "TestSet", "Variant", "load_config", "parse_config"]
 
-COMPONENTS = ("od", "sr", "ce", "ra")
 SEEDED_SOURCES = ("procedural", "synthetic")
 
 
@@ -63,10 +64,7 @@ class Variant:
         return slugify(self.name)
 
     def resolved_components(self) -> tuple[str, ...]:
-        from ..sim.simulate import PRESETS
-
-        comps = PRESETS[self.preset].components if self.components is None else self.components
-        return tuple(c for c in COMPONENTS if c in comps)
+        return resolve(self.preset, self.components)[1]
 
     def sim_label(self) -> str:
         """Short text of the simulation, e.g. "depthor++ [od,sr,ce]" or "deltar"."""
@@ -139,12 +137,9 @@ def slugify(name: str) -> str:
 
 
 def sim_label(preset: str, components: tuple[str, ...] | None) -> str:
-    from ..sim.simulate import PRESETS
-
-    if preset in PRESETS and PRESETS[preset].base.startswith("baseline:"):
+    if preset in PRESETS and PRESETS[preset].is_baseline:
         return preset
-    comps = PRESETS[preset].components if components is None and preset in PRESETS else (components or ())
-    comps = tuple(c for c in COMPONENTS if c in comps)
+    comps = resolve(preset, components)[1] if preset in PRESETS else tuple(components or ())
     return f"{preset} [{','.join(comps) or 'physics only'}]"
 
 
@@ -206,12 +201,12 @@ class _Section:
         value = self.get(key, (list,), None, what="a list of component names")
         if value is None:
             return None
-        bad = [c for c in value if c not in COMPONENTS]
+        bad = [c for c in value if c not in all_components()]
         if bad:
-            raise ConfigError(f"{self._where(key)}: unknown component(s) {bad}; choose from {list(COMPONENTS)}")
+            raise ConfigError(f"{self._where(key)}: unknown component(s) {bad}; choose from {list(all_components())}")
         if len(set(value)) != len(value):
             raise ConfigError(f"{self._where(key)}: repeated component in {value!r}")
-        return tuple(c for c in COMPONENTS if c in value)
+        return tuple(c for c in all_components() if c in value)
 
     def finish(self) -> None:
         unknown = sorted(set(self.table) - self.known)
@@ -226,15 +221,13 @@ def _names(types: tuple[type, ...]) -> str:
 
 
 def _preset(path: Path, where: str, preset: str, components: tuple[str, ...] | None, allow: tuple[str, ...] = ()) -> None:
-    from ..sim.simulate import PRESETS
-
     if preset in allow:
         if components:
             raise ConfigError(f"{path}: {where}.components: not allowed with preset {preset!r}")
         return
     if preset not in PRESETS:
         raise ConfigError(f"{path}: {where}.preset: unknown preset {preset!r}; known: {', '.join([*PRESETS, *allow])}")
-    if PRESETS[preset].base.startswith("baseline:") and components is not None and components != ():
+    if PRESETS[preset].is_baseline and components is not None and components != ():
         raise ConfigError(f"{path}: {where}.components: preset {preset!r} is a complete public simulation; "
                           f"components apply only to ideal, physical and depthor++ (got {list(components)})")
 

@@ -95,10 +95,9 @@ def header_lines(cfg: AblationConfig) -> tuple[list[str], list[str]]:
 
 
 def _test_components(t: Any) -> tuple[str, ...]:
-    from ..sim.simulate import PRESETS
+    from ..sim.presets import resolve
 
-    comps = PRESETS[t.preset].components if t.components is None else t.components
-    return tuple(c for c in ("od", "sr", "ce", "ra") if c in comps)
+    return resolve(t.preset, t.components)[1]
 
 
 def _cell(stat: dict[str, Any]) -> str:

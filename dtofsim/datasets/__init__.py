@@ -33,17 +33,6 @@ __all__ = [
     "register",
 ]
 
-_ADAPTER_MODULES = ("folder", "hypersim", "nyuv2", "hammer", "mirror3d", "zju_l5")
-
-
-def _load_adapters() -> None:
-    """Import the adapter modules so their `@register` decorators run (cheap: no h5py yet)."""
-    import importlib
-
-    for mod in _ADAPTER_MODULES:
-        importlib.import_module(f"{__name__}.{mod}")
-
-
 def list_datasets(datasets_file: str | os.PathLike | None = None) -> dict[str, Entry]:
     """All validated entries of the datasets file, by name."""
     return load_entries(datasets_file)

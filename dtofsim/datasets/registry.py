@@ -36,6 +36,7 @@ import numpy as np
 
 from ..frame import intrinsics_matrix
 from ..materials import MATERIALS
+from ..registry import Registry
 from .base import DatasetError, FrameSequence
 
 __all__ = [
@@ -151,7 +152,8 @@ class _Adapter:
     doc: str
 
 
-_ADAPTERS: dict[str, _Adapter] = {}
+_ADAPTERS: Registry[_Adapter] = Registry("dataset adapter", package="dtofsim.datasets")
+"""Adapter name → adapter; the package's modules (which register them) load on first lookup."""
 
 
 def register(name: str, keys: dict[str, Key] | None = None, defaults: dict[str, Any] | None = None):
@@ -168,7 +170,7 @@ def register(name: str, keys: dict[str, Key] | None = None, defaults: dict[str, 
             merged[k] = Key(base.types, v, base.choices, base.help)
         merged.update(keys or {})
         doc = (opener.__module__ and sys.modules[opener.__module__].__doc__) or ""
-        _ADAPTERS[name] = _Adapter(name, merged, opener, doc.strip())
+        _ADAPTERS.add(name, _Adapter(name, merged, opener, doc.strip()))
         return opener
 
     return wrap
@@ -176,10 +178,7 @@ def register(name: str, keys: dict[str, Key] | None = None, defaults: dict[str, 
 
 def adapters() -> dict[str, _Adapter]:
     """Registered adapters by name."""
-    from . import _load_adapters
-
-    _load_adapters()
-    return dict(_ADAPTERS)
+    return dict(_ADAPTERS.items())
 
 
 def find_datasets_file(datasets_file: str | os.PathLike | None = None) -> Path:

@@ -12,10 +12,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..profile import SensorProfile
+if TYPE_CHECKING:
+    from ..profile import SensorProfile
+
 
 __all__ = ["ZoneRays", "lookup_depth", "nearest_pixel", "project", "rotation_matrix", "zone_rays"]
 

@@ -9,10 +9,14 @@ at once as a (Z, B) array.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from ..profile import SensorProfile
+if TYPE_CHECKING:
+    from ..profile import SensorProfile
+
 
 __all__ = ["ambient_per_bin", "clean_histogram", "poisson_counts", "splat_returns"]
 

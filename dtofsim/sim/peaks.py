@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from ..profile import SensorProfile
+if TYPE_CHECKING:
+    from ..profile import SensorProfile
+
 
 __all__ = ["Peaks", "detect_peaks"]
 

@@ -10,7 +10,6 @@ changes the random draws of another: ablations differ only in what they switch.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
@@ -20,39 +19,18 @@ from .. import labels as L
 from ..frame import Frame
 from ..measurement import Measurement
 from ..profile import SensorProfile, load_profile
-from . import components as _components  # noqa: F401  (registers od, sr, ce, ra)
-from .components.base import build_component
+from .baselines import BASELINES
+from .components.base import Stage, build_component
 from .geometry import ZoneRays, project, rotation_matrix, zone_rays
 from .physics import histogram_returns, ideal_returns, measure_from_transients, sample_zones
+from .presets import PRESETS, Preset, resolve
 from .state import SimContext, ZoneState
 
-__all__ = ["PRESETS", "Preset", "simulate"]
+__all__ = ["PRESETS", "Preset", "describe", "resolve", "simulate"]
 
-ALL_COMPONENTS = ("od", "sr", "ce", "ra")
 STREAMS = {"physics": 0, "od": 1, "sr": 2, "ce": 3, "ra": 4, "baseline": 5}
-
-
-@dataclass(frozen=True)
-class Preset:
-    """A named simulation: `base` is "ideal", "physical" or "baseline:<name>" (a public
-    simulator re-implemented in `dtofsim.sim.baselines`); `components` run on top by default."""
-
-    base: str
-    components: tuple[str, ...]
-    doc: str
-
-
-PRESETS: dict[str, Preset] = {
-    "ideal": Preset("ideal", (), "GT range at each zone centre, no noise, no histogram"),
-    "physical": Preset("physical", (), "histogram peak-return physics only"),
-    "depthor++": Preset("physical", ALL_COMPONENTS, "physics + od, sr, ce, ra (DEPTHOR++ §III-B)"),
-    "deltar": Preset("baseline:deltar", (), "Deltar (ECCV 2022): GT histogram per block, largest-mass run"),
-    "deltar-train": Preset("baseline:deltar-train", (), "Deltar training setting: deltar with ~34 % of zones dropped"),
-    "mipi": Preset("baseline:mipi", (), "MIPI 2022 RGB+ToF challenge: staggered spots, pincushion, depth noise"),
-    "dvsr": Preset("baseline:dvsr", (), "DVSR (CVPR 2023): albedo/d² weighted argmax per 16×16 block"),
-    "depthor": Preset("baseline:depthor", (), "DEPTHOR (ICCV 2025): material errors, misalignment, outliers"),
-}
-"""Preset name → `Preset`."""
+"""Stage → child index of the sample's SeedSequence. Fixed numbers, not registry positions: a
+stage's draws must not change when another component is added."""
 
 
 class _Streams:
@@ -73,21 +51,6 @@ class _Streams:
         return self._made[stage]
 
 
-def _resolve(preset: str, components: Iterable[str] | None) -> tuple[Preset, tuple[str, ...]]:
-    if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; known: {', '.join(PRESETS)}")
-    p = PRESETS[preset]
-    if components is None:
-        return p, p.components
-    comps = tuple(components)
-    unknown = sorted(set(comps) - set(ALL_COMPONENTS))
-    if unknown:
-        raise ValueError(f"components: unknown {unknown}; choose from {list(ALL_COMPONENTS)}")
-    if p.base.startswith("baseline:") and comps:
-        raise ValueError(f"preset {preset!r} is a complete public simulation; components= applies to ideal, physical and depthor++")
-    return p, tuple(c for c in ALL_COMPONENTS if c in comps)  # canonical order
-
-
 def describe(profile: SensorProfile, preset: str, components: Iterable[str] | None = None) -> str:
     """Readable text of exactly what `simulate` will do (stored as shard provenance)."""
     return _plan(profile, preset, None if components is None else frozenset(components))[2]
@@ -96,17 +59,18 @@ def describe(profile: SensorProfile, preset: str, components: Iterable[str] | No
 @lru_cache(maxsize=256)
 def _plan(profile: SensorProfile, preset: str, components: frozenset[str] | None) -> tuple[Preset, tuple, str]:
     """(preset, ordered stages, description) for one configuration, built once and reused."""
-    p, comps = _resolve(preset, components)
-    stages = tuple(sorted((build_component(c, profile) for c in comps), key=lambda c: c.order))
+    p, comps = resolve(preset, components)
+    built = [build_component(c, profile) for c in comps]  # the paper's order, for the text
+    stages = tuple(sorted(built, key=lambda c: (c.stage, c.order)))  # the order they run in
     parts = [f"profile={profile.name} (sha256 {profile.sha256[:12]})", f"preset={preset}", f"base={p.base}"]
-    parts.append("components=[" + ", ".join(repr(c) for c in sorted(stages, key=lambda c: ALL_COMPONENTS.index(c.name))) + "]")
+    parts.append("components=[" + ", ".join(repr(c) for c in built) + "]")
     return p, stages, "; ".join(parts)
 
 
 def simulate(frame: Frame, profile: SensorProfile | str, seed: int = 0, preset: str = "depthor++",
              components: Iterable[str] | None = None, *, sample_id: int = 0,
-             keep_histogram: bool = True, physics: str = "gt", scene: Any = None,
-             transient_spp: int = 4096) -> Measurement:
+             keep_histogram: bool = True, physics: str = "gt",
+             transients: np.ndarray | None = None) -> Measurement:
     """Simulate one dToF frame.
 
     Args:
@@ -117,9 +81,12 @@ def simulate(frame: Frame, profile: SensorProfile | str, seed: int = 0, preset: 
         preset: one of `PRESETS`; `components` (subset of {"od", "sr", "ce", "ra"}) overrides
             which realism components run on top of it.
         keep_histogram: keep the (rows, cols, bins) photon counts in the result.
-        physics: "gt" traces sub-rays against the GT depth; "transient" renders per-zone time
-            histograms with mitransient from `scene` (Mitsuba scene or XML path), so mirrors and
-            glass produce real multipath, then applies the same pulse/ambient/Poisson/peaks.
+        physics: "gt" traces sub-rays against the GT depth; "transient" takes `transients`,
+            per-zone time histograms rendered with multipath (mirrors and glass bounce light for
+            real), and applies the same pulse/ambient/Poisson/peaks to them.
+        transients: (rows, cols, bins) relative return energy per sensor bin, for
+            physics="transient"; render them with `dtofsim.renderers.zone_transients(scene,
+            profile, ...)` (the simulator itself never renders).
     """
     if not isinstance(frame, Frame):
         raise TypeError(f"frame: expected a dtofsim.Frame, got {type(frame).__name__}")
@@ -127,15 +94,16 @@ def simulate(frame: Frame, profile: SensorProfile | str, seed: int = 0, preset: 
     base, stages, text = _plan(prof, preset, None if components is None else frozenset(components))
     rngs = _Streams(seed, sample_id)
     config = text + f"; seed={int(seed)}; sample_id={int(sample_id)}; physics={physics}"
-    if base.base.startswith("baseline:"):
-        from .baselines import BASELINES
-
+    if base.is_baseline:
         name = base.base.split(":", 1)[1]
         m = BASELINES[name](frame, prof, rngs["baseline"], keep_histogram=keep_histogram)
         m.config = config
         return m
     if physics not in ("gt", "transient"):
         raise ValueError(f"physics: expected 'gt' or 'transient', got {physics!r}")
+    if (physics == "transient") != (transients is not None):
+        raise ValueError("physics='transient' needs transients= (rows, cols, bins) zone histograms, "
+                         "e.g. from dtofsim.renderers.zone_transients; physics='gt' takes none")
     rotation = rotation_matrix(prof.extrinsics.rotation_deg)
     translation = np.asarray(prof.extrinsics.translation_m, np.float64)
     nominal = _nominal_rays(prof, 1 if base.base == "ideal" else None)
@@ -147,15 +115,9 @@ def simulate(frame: Frame, profile: SensorProfile | str, seed: int = 0, preset: 
     samples = sample_zones(frame, prof, rays, rotation, translation)
     if base.base == "ideal":
         state = ideal_returns(samples, prof)
-    elif physics == "transient":
-        if scene is None:
-            raise ValueError("physics='transient' needs scene= (a Mitsuba scene or an XML path)")
-        from ..renderers.transient import zone_transients
-
-        tr = zone_transients(scene, prof, spp=transient_spp, seed=int(seed) * 1_000_003 + int(sample_id),
-                             width=frame.width, height=frame.height, intrinsics=frame.intrinsics)
+    elif transients is not None:
         ctx.physics_multipath = True
-        state = measure_from_transients(tr, samples, prof, rngs["physics"], keep_histogram)
+        state = measure_from_transients(transients, samples, prof, rngs["physics"], keep_histogram)
     else:
         state = histogram_returns(samples, prof, rngs["physics"], keep_histogram)
     proj_rot, proj_t = rotation, translation
@@ -164,11 +126,11 @@ def simulate(frame: Frame, profile: SensorProfile | str, seed: int = 0, preset: 
         if pert is not None:
             proj_rot, proj_t = pert
     for c in stages:
-        if c.order < 40:
+        if c.stage is Stage.RETURNS:
             c.apply(state, ctx, rngs[c.name])
     _project(state, ctx, proj_rot, proj_t)
     for c in stages:
-        if c.order >= 40:
+        if c.stage is Stage.PROJECTED:
             c.apply(state, ctx, rngs[c.name])
     return _to_measurement(state, prof, frame, config)
 

@@ -8,12 +8,15 @@ a `Measurement` once all stages have run.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..frame import Frame
-from ..profile import SensorProfile
 from .geometry import ZoneRays
+
+if TYPE_CHECKING:
+    from ..profile import SensorProfile
 
 __all__ = ["SimContext", "ZoneState"]
 

@@ -1,6 +1,7 @@
-"""Realism components of DEPTHOR++ §III-B, one per module, registered by name."""
+"""Realism components of DEPTHOR++ §III-B, one file each (parameters + behaviour), registered
+by name in `COMPONENTS`. The imports below fix the registry's order: the paper's od, sr, ce, ra."""
 
-from . import ce, od, ra, sr  # noqa: F401  (registration side effect)
-from .base import COMPONENTS, Component, build_component, register
+from . import od, sr, ce, ra  # noqa: F401, I001  (registration, in the paper's order)
+from .base import COMPONENTS, Component, Stage, build_component, register
 
-__all__ = ["COMPONENTS", "Component", "build_component", "register"]
+__all__ = ["COMPONENTS", "Component", "Stage", "build_component", "register"]

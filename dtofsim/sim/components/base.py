@@ -1,25 +1,40 @@
 """The realism-component contract and registry (DEPTHOR++ §III-B; habitat-sim's plug-in shape).
 
-A component is built from its profile section, prints exactly what it will do (`repr`, stored in
-shard provenance), and may act at two points of `simulate`:
-`perturb_rays` before the physics (what the sensor actually samples) and `apply` on the zone
-state after the physics. Every change it makes is labelled (`dtofsim.LABELS`).
+A component lives in one file with its parameters (`params_class`, the profile's
+`[realism.<name>]` table) and its behaviour. It is built from that section, prints exactly what it
+will do (`repr`, stored in shard provenance), and may act at three points of `simulate`:
+`perturb_rays` before the physics (what the sensor actually samples), `perturb_extrinsics` for
+the projection, and `apply` on the zone state at its declared `stage`. Every change it makes is
+labelled (`dtofsim.LABELS`). `COMPONENTS` is the only place component names are listed.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import enum
 from collections.abc import Callable
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from ..state import SimContext, ZoneState
+from ...registry import Registry
 
-__all__ = ["COMPONENTS", "Component", "build_component", "register"]
+if TYPE_CHECKING:
+    from ..state import SimContext, ZoneState
 
-COMPONENTS: dict[str, type[Component]] = {}
-"""Component name (`od`, `sr`, `ce`, `ra`) → class."""
+__all__ = ["COMPONENTS", "Component", "Stage", "build_component", "register"]
+
+COMPONENTS: Registry[type[Component]] = Registry("realism component")
+"""Component name → class, in the paper's order (the order `components/__init__` imports them)."""
+
+
+class Stage(enum.IntEnum):
+    """Where in `simulate` a component's `apply` runs."""
+
+    RETURNS = 1
+    """On the sensor's own returns, after the physics and before projection into the RGB camera."""
+    PROJECTED = 2
+    """On the projected points (planar depth and pixel in the RGB camera)."""
 
 
 def register(name: str) -> Callable[[type[Component]], type[Component]]:
@@ -27,17 +42,20 @@ def register(name: str) -> Callable[[type[Component]], type[Component]]:
 
     def deco(cls: type[Component]) -> type[Component]:
         cls.name = name
-        COMPONENTS[name] = cls
+        COMPONENTS.add(name, cls)
         return cls
 
     return deco
 
 
 class Component:
-    """Base class; subclasses set `section` (the profile's `realism.<name>` dataclass)."""
+    """Base class; subclasses set `params_class` (their `[realism.<name>]` profile table),
+    `stage` and `order` (position within the stage, lower runs first)."""
 
     name: ClassVar[str] = ""
-    order: ClassVar[int] = 0  # position among the post-physics stages (lower runs first)
+    params_class: ClassVar[type]
+    stage: ClassVar[Stage] = Stage.RETURNS
+    order: ClassVar[int] = 0
 
     def __init__(self, params: Any) -> None:
         self.params = params
@@ -58,8 +76,11 @@ class Component:
         """Edit the zone state in place (after physics and projection)."""
 
 
+    @classmethod
+    def check(cls, params: Any, where: str) -> None:
+        """Cross-field checks of the parameters (raise `ProfileError` naming `where`)."""
+
+
 def build_component(name: str, profile: Any) -> Component:
     """The component `name` configured from `profile.realism.<name>`."""
-    if name not in COMPONENTS:
-        raise ValueError(f"unknown realism component {name!r}; known: {', '.join(sorted(COMPONENTS))}")
     return COMPONENTS[name](getattr(profile.realism, name))

@@ -5,12 +5,18 @@ parallax of each point follows from its depth."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ... import labels as L
+from ...fields import check_ordered_pairs, spec
 from ..geometry import nearest_pixel, rotation_matrix
-from ..state import SimContext, ZoneState
-from .base import Component, register
+from .base import Component, Stage, register
+
+if TYPE_CHECKING:
+    from ..state import SimContext, ZoneState
 
 REL_TOLERANCE = 0.05
 """A moved point is labelled wrong when its depth differs from the GT at its new pixel by more
@@ -32,9 +38,25 @@ def label_moved(state: ZoneState, ctx: SimContext, moved: np.ndarray) -> None:
     state.label = np.where(hit, np.uint8(L.CALIBRATION_SHIFT), state.label).astype(np.uint8)
 
 
+@dataclass(frozen=True, kw_only=True)
+class MiscalibrationParams:
+    """The `[realism.ce]` table: background points shifted after projection (§III-B); optional physical extrinsic error."""
+
+    percentile_range: tuple[float, float] = spec("%", "GT depth percentile that separates background, drawn uniformly", default=(20.0, 40.0), length=2, lo=0.0, hi=100.0)
+    max_shift_zones: float = spec("zone pitch", "background shift magnitude, uniform in [0, max]", default=2.0, lo=0.0, hi=10.0)
+    physical: bool = spec("-", "also perturb the extrinsics used for projection (parallax follows from geometry)", default=False)
+    max_rotation_error_deg: float = spec("deg", "physical mode: rotation error bound per axis", default=1.0, lo=0.0, hi=10.0)
+    max_translation_error_m: float = spec("m", "physical mode: translation error bound per axis", default=0.01, lo=0.0, hi=0.5)
+
+
 @register("ce")
-class CalibrationError(Component):
-    order = 40  # after projection
+class Miscalibration(Component):
+    params_class = MiscalibrationParams
+    stage = Stage.PROJECTED
+
+    @classmethod
+    def check(cls, params: MiscalibrationParams, where: str) -> None:
+        check_ordered_pairs(where, "realism.ce.", params, ("percentile_range",))
 
     def perturb_extrinsics(self, ctx: SimContext, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
         p = self.params

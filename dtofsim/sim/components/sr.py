@@ -5,14 +5,19 @@ dark → loss."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ... import labels as L
+from ...fields import check_ordered_pairs, spec
 from ...materials import MATERIALS
-from ..state import SimContext, ZoneState
 from .base import Component, register
+
+if TYPE_CHECKING:
+    from ..state import SimContext, ZoneState
 
 
 @lru_cache(maxsize=16)
@@ -33,9 +38,29 @@ def irregular_mask(rows: int, cols: int, centre: np.ndarray, radius: float,
     return np.hypot(dx, dy) <= radius * np.maximum(wobble, 0.2)
 
 
+@dataclass(frozen=True, kw_only=True)
+class SpecificRegionsParams:
+    """The `[realism.sr]` table: irregular masks that are absences or errors; materials drive them where known (§III-B)."""
+
+    max_regions: int = spec("regions", "random irregular regions per frame (0 … max)", default=3, lo=0, hi=64)
+    region_size: tuple[float, float] = spec("1", "region radius range as a fraction of the zone grid's shorter side", default=(0.08, 0.25), length=2, lo=0.0, hi=1.0)
+    p_absence: float = spec("1", "probability that a random region is an absence (else an error region)", default=0.5, lo=0.0, hi=1.0)
+    error_scale: tuple[float, float] = spec("1", "error region: d·U(a, b) + U(0, offset_m)", default=(0.5, 1.5), length=2, lo=0.0, hi=10.0)
+    error_offset_m: float = spec("m", "error region additive offset bound", default=1.0, lo=0.0, hi=100)
+    mirror_extra_m: tuple[float, float] = spec("m", "mirror zones read the reflected path: d + U(a, b)", default=(0.3, 2.0), length=2, lo=0.0, hi=100)
+    p_transparent_loss: float = spec("1", "transparent zones: probability of loss (else the surface behind, d + U(mirror_extra_m))", default=0.5, lo=0.0, hi=1.0)
+    p_dark_loss: float = spec("1", "dark-material zones: probability of loss", default=0.8, lo=0.0, hi=1.0)
+    min_material_fraction: float = spec("1", "zone counts as mirror/glass/dark when at least this share of its iFoV is", default=0.3, lo=0.0, hi=1.0)
+
+
 @register("sr")
 class SpecificRegions(Component):
+    params_class = SpecificRegionsParams
     order = 10
+
+    @classmethod
+    def check(cls, params: SpecificRegionsParams, where: str) -> None:
+        check_ordered_pairs(where, "realism.sr.", params, ("region_size", "error_scale", "mirror_extra_m"))
 
     def apply(self, state: ZoneState, ctx: SimContext, rng: np.random.Generator) -> None:
         p = self.params
