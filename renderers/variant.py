@@ -1,37 +1,46 @@
-"""Safe choice of the Mitsuba 3 variant (`llvm_ad_rgb` when a usable LLVM is present, else `scalar_rgb`).
+"""Safe choice of the Mitsuba 3 variant: `cuda_ad_rgb` where CUDA and OptiX render, else
+`llvm_ad_rgb` when a usable LLVM is present, else `scalar_rgb`.
 
 Why a subprocess: Dr.Jit loads whatever `libLLVM` it finds, and some versions (15/16) abort the
 whole process with an uncatchable `LLVM ERROR` the first time a kernel is compiled (see
 docs/INSTALL.md §2). So the LLVM variant is tried once in a child Python that renders a
 tiny scene; only if that child exits cleanly does the caller's process switch to it. The answer is
-cached per process (and in the environment, so worker processes do not probe again).
+cached per process (and in the environment, so worker processes do not probe again). The CUDA
+variant is probed the same way, but only where the CUDA driver and OptiX libraries can be found at
+all, so CPU machines pay nothing. `select_variant` is the decision itself, a pure function of the
+compiled variants, the probes and `DTOFSIM_MITSUBA_VARIANT` (docs/INSTALL.md §2), so it is tested
+without a GPU.
 """
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import os
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from functools import lru_cache
 
-__all__ = ["LLVM_VARIANT", "SCALAR_VARIANT", "choose_variant", "llvm_usable", "set_thread_count", "single_thread",
-           "use_variant"]
+__all__ = ["CUDA_VARIANT", "LLVM_VARIANT", "SCALAR_VARIANT", "choose_variant", "cuda_libraries_present",
+           "cuda_usable", "llvm_usable", "select_variant", "set_thread_count", "single_thread", "use_variant"]
 
 log = logging.getLogger(__name__)
 
+CUDA_VARIANT = "cuda_ad_rgb"
 LLVM_VARIANT = "llvm_ad_rgb"
 SCALAR_VARIANT = "scalar_rgb"
 _ENV_KEY = "DTOFSIM_LLVM_USABLE"  # "1"/"0": cached probe result inherited by child processes
+_ENV_CUDA_KEY = "DTOFSIM_CUDA_USABLE"  # the same for the CUDA probe
 _ENV_FORCE = "DTOFSIM_MITSUBA_VARIANT"  # set by a user to force a variant
 
 # Renders one pixel of a one-shape scene: compiles and runs a real kernel, which is where a wrong
-# LLVM aborts.
+# LLVM aborts (and where a CUDA variant without a working driver or OptiX fails).
 _PROBE = """
+import sys
 import mitsuba as mi
-mi.set_variant("llvm_ad_rgb")
+mi.set_variant(sys.argv[1])
 scene = mi.load_dict({"type": "scene", "s": {"type": "sphere"}, "i": {"type": "path"},
     "sensor": {"type": "perspective", "film": {"type": "hdrfilm", "width": 2, "height": 2}}})
 img = mi.render(scene, spp=1)
@@ -40,50 +49,97 @@ assert np.isfinite(np.asarray(img)).all()
 print("ok")
 """
 
+# Shared libraries a CUDA variant loads: the driver API and OptiX (shipped with the NVIDIA driver).
+_CUDA_LIBS = ("libcuda.so.1", "libnvoptix.so.1")
 
-@lru_cache(maxsize=1)
-def llvm_usable(timeout_s: float = 120.0) -> bool:
-    """True when `llvm_ad_rgb` renders in a child process without crashing (cached)."""
-    cached = os.environ.get(_ENV_KEY)
+
+def _probe(variant: str, env_key: str, timeout_s: float) -> bool:
+    """True when `variant` renders in a child process (cached in `env_key` for child processes)."""
+    cached = os.environ.get(env_key)
     if cached in {"0", "1"}:
         return cached == "1"
     try:
         import mitsuba as mi
 
-        if LLVM_VARIANT not in mi.variants():
+        if variant not in mi.variants():
             ok = False
         else:
-            res = subprocess.run(
-                [sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=timeout_s, check=False
-            )
+            res = subprocess.run([sys.executable, "-c", _PROBE, variant], capture_output=True, text=True,
+                                 timeout=timeout_s, check=False)
             ok = res.returncode == 0 and res.stdout.strip().endswith("ok")
             if not ok:
                 tail = (res.stderr or res.stdout).strip().splitlines()[-1:] or ["(no output)"]
-                log.info("LLVM variant probe failed (exit %s): %s", res.returncode, tail[0])
+                log.info("%s variant probe failed (exit %s): %s", variant, res.returncode, tail[0])
     except (OSError, subprocess.SubprocessError, ImportError) as exc:
-        log.info("LLVM variant probe could not run: %s", exc)
+        log.info("%s variant probe could not run: %s", variant, exc)
         ok = False
-    os.environ[_ENV_KEY] = "1" if ok else "0"
+    os.environ[env_key] = "1" if ok else "0"
     return ok
+
+
+@lru_cache(maxsize=1)
+def llvm_usable(timeout_s: float = 120.0) -> bool:
+    """True when `llvm_ad_rgb` renders in a child process without crashing (cached)."""
+    return _probe(LLVM_VARIANT, _ENV_KEY, timeout_s)
+
+
+def cuda_libraries_present(libs: Sequence[str] = _CUDA_LIBS) -> bool:
+    """True when the CUDA driver and OptiX libraries load (cheap; no GPU work, no child process)."""
+    for name in libs:
+        try:
+            ctypes.CDLL(name)
+        except OSError:
+            return False
+    return True
+
+
+@lru_cache(maxsize=1)
+def cuda_usable(timeout_s: float = 120.0) -> bool:
+    """True when `cuda_ad_rgb` renders in a child process (cached). Machines without the CUDA driver
+    or OptiX libraries answer False at once, without starting a child."""
+    cached = os.environ.get(_ENV_CUDA_KEY)
+    if cached in {"0", "1"}:
+        return cached == "1"
+    if not cuda_libraries_present():
+        os.environ[_ENV_CUDA_KEY] = "0"
+        return False
+    return _probe(CUDA_VARIANT, _ENV_CUDA_KEY, timeout_s)
+
+
+def select_variant(available: Sequence[str], *, forced: str | None = None,
+                   cuda_ok: Callable[[], bool] = lambda: False,
+                   llvm_ok: Callable[[], bool] = lambda: False) -> tuple[str, str]:
+    """(variant, why): the decision of `choose_variant`, free of Mitsuba and of the machine.
+
+    `available` lists the compiled variants (`mi.variants()`); `cuda_ok` / `llvm_ok` are the
+    probes, called only when needed and in that order (GPU first, then the LLVM CPU variant, then
+    `scalar_rgb`). `forced` is `DTOFSIM_MITSUBA_VARIANT`: any compiled variant, checked by its
+    probe when it is a CUDA or LLVM one, so a forced variant never falls back silently.
+    """
+    if forced:
+        if forced not in available:
+            raise ValueError(f"{_ENV_FORCE}={forced!r}: not a compiled Mitsuba variant; "
+                             f"expected one of {', '.join(sorted(available))}")
+        if forced.startswith("cuda_") and not cuda_ok():
+            raise RuntimeError(f"{_ENV_FORCE}={forced!r} but the CUDA/OptiX probe failed (see log)")
+        if forced.startswith("llvm_") and not llvm_ok():
+            raise RuntimeError(f"{_ENV_FORCE}={forced!r} but the LLVM probe failed (see log)")
+        return forced, f"forced by {_ENV_FORCE}"
+    if CUDA_VARIANT in available and cuda_ok():
+        return CUDA_VARIANT, "CUDA and OptiX found: rendering on the GPU"
+    if LLVM_VARIANT in available and llvm_ok():
+        return LLVM_VARIANT, "a usable LLVM was found"
+    return SCALAR_VARIANT, "no GPU and no usable LLVM: rendering is several times slower"
 
 
 @lru_cache(maxsize=1)
 def choose_variant() -> str:
     """The variant dtofsim renders with; logged once. `DTOFSIM_MITSUBA_VARIANT` overrides."""
-    forced = os.environ.get(_ENV_FORCE)
-    if forced:
-        if forced not in (LLVM_VARIANT, SCALAR_VARIANT):
-            raise ValueError(f"{_ENV_FORCE}={forced!r}: expected {LLVM_VARIANT!r} or {SCALAR_VARIANT!r}")
-        if forced == LLVM_VARIANT and not llvm_usable():
-            raise RuntimeError(f"{_ENV_FORCE}={forced!r} but the LLVM probe failed (see log)")
-        variant = forced
-        log.info("Mitsuba variant %s (forced by %s)", variant, _ENV_FORCE)
-    elif llvm_usable():
-        variant = LLVM_VARIANT
-        log.info("Mitsuba variant %s (a usable LLVM was found)", variant)
-    else:
-        variant = SCALAR_VARIANT
-        log.info("Mitsuba variant %s (no usable LLVM: rendering is several times slower)", variant)
+    import mitsuba as mi
+
+    variant, why = select_variant(mi.variants(), forced=os.environ.get(_ENV_FORCE) or None,
+                                  cuda_ok=cuda_usable, llvm_ok=llvm_usable)
+    log.info("Mitsuba variant %s (%s)", variant, why)
     return variant
 
 

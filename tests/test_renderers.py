@@ -35,7 +35,7 @@ DIFFUSE = '<bsdf type="twosided"><bsdf type="diffuse"><rgb name="reflectance" va
 
 
 def test_variant_is_a_known_one() -> None:
-    assert choose_variant() in ("llvm_ad_rgb", "scalar_rgb")
+    assert choose_variant() in ("cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb")
 
 
 def test_material_flags() -> None:
