@@ -17,6 +17,7 @@ COMMANDS: dict[str, str] = {
     "simulate": "simulate_cmd:simulate",
     "generate": "generate_cmd:generate",
     "shards": "shards_cmd:shards",
+    "export": "export_cmd:export",
     "preview": "preview_cmd:preview",
     "render": "render_cmd:render",
     "datasets": "datasets_cmd:datasets",

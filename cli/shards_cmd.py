@@ -1,4 +1,4 @@
-"""`dtofsim shards verify|info DIR`: check a shard directory, or summarise it."""
+"""`dtofsim shards verify|info|convert DIR`: check a shard directory, summarise it, or copy it with another filter."""
 
 from __future__ import annotations
 
@@ -62,3 +62,27 @@ def info(directory: str, as_json: bool) -> None:
     click.echo(f"  {mb:.1f} MB ({summary['compression']})" + (f", {per / 1e3:.0f} kB/frame" if per else ""))
     for name, d in summary.get("datasets", {}).items():
         click.echo(f"  {name:<13} {d['dtype']:<8} {tuple(d['shape_per_frame'])}")
+
+
+@shards.command()
+@click.argument("directory", type=click.Path(exists=True, file_okay=False))
+@click.option("--compression", type=click.Choice(["gzip", "lzf", "none", "blosc-lz4", "blosc-zstd"]), required=True,
+              help="HDF5 filter of the copy: gzip opens in HDFView, MATLAB, h5dump and plain h5py without hdf5plugin.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
+              help="new directory for the converted shards and their manifest.")
+def convert(directory: str, compression: str, out_dir: str) -> None:
+    """Copy the shards of DIRECTORY with another compression filter (same arrays, new manifest)."""
+    import shlex
+    import sys
+
+    from dtofsim.shards.convert import convert_shards
+    from dtofsim.shards.schema import SchemaError
+
+    command = shlex.join(["dtofsim", *sys.argv[1:]]) if "convert" in sys.argv[1:] else ""
+    try:
+        man = convert_shards(directory, out_dir, compression, command=command)
+    except (FileNotFoundError, ValueError, SchemaError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    size = sum(r.bytes for r in man.shards.values())
+    click.echo(f"{out_dir}: {len(man.shards)} shard(s), {man.frames_done} frames, {size / 1e6:.1f} MB ({compression}); "
+               f"check with `dtofsim shards verify {out_dir}`")

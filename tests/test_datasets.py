@@ -481,7 +481,8 @@ def test_zju_l5_frames_and_real_measurements(tmp_path, rng):
     assert not meas.valid[0, 0] and not meas.valid[1, 1] and int(meas.valid.sum()) == 62
     np.testing.assert_allclose(meas.depth[0, 1], hist[1, 0], rtol=1e-6)
     assert np.isnan(meas.depth[0, 0]) and (meas.label[meas.valid] == 0).all() and (meas.label[~meas.valid] == LOW_SIGNAL).all()
-    np.testing.assert_allclose(meas.uv[2, 3], [(fr[19, 1] + fr[19, 3]) / 2, (fr[19, 0] + fr[19, 2]) / 2])
+    # half-open pixel slices: centre pixel of rows [y0, y1) is (y0 + y1)/2 - 0.5
+    np.testing.assert_allclose(meas.uv[2, 3], [(fr[19, 1] + fr[19, 3]) / 2 - 0.5, (fr[19, 0] + fr[19, 2]) / 2 - 0.5])
     assert meas.uv[0, 7, 0] > 620  # a rectangle passing the right edge keeps its true centre
     sp = meas.sparse_map()
     assert sp.shape == (480, 640) and np.count_nonzero(sp) == 62

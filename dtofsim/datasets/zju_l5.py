@@ -6,7 +6,8 @@ Layout: `<root>/data.json` = {"train": [...], "test": [{"filename": "scene/ts.h5
     rgb        (480, 640, 3) uint8
     depth      (480, 640) float, planar metres (RealSense ground truth), 0 = unknown
     hist_data  (64, 2) float: per zone [mean, sigma] of the distance distribution, metres
-    fr         (64, 4) zone rectangles [y0, x0, y1, x1] in RGB pixels (may pass the image edge)
+    fr         (64, 4) zone rectangles [y0, x0, y1, x1] in RGB pixels, half-open pixel slices
+               (rows y0 ≤ y < y1, as DELTAR slices them; may pass the image edge)
     mask       (64,) bool: the zone reported a target
 Zones are in row-major 8×8 order. Default intrinsics: fx 611.2, fy 609.6, cx 323.4, cy 244.9.
 
@@ -14,7 +15,8 @@ The real zones come back as a `dtofsim.Measurement` through `ds.measurement(i)` 
 `frame, meas = ds.pair(i)` (one file read); they are never simulated. Assumptions, stated:
   * `depth` = `range` = the zone's mean distance: the file has no sensor-to-camera extrinsics and
     DELTAR compares this value with planar depth directly, so no radial → planar conversion;
-  * `sigma` = the recorded sigma; `uv` = the centre of the zone's rectangle (unclipped);
+  * `sigma` = the recorded sigma; `uv` = the centre of the zone's rectangle (unclipped) in
+    dtofsim's pixel-centre convention: ((x0 + x1)/2 - ½, (y0 + y1)/2 - ½) for a half-open slice;
   * `valid` = `mask` and a finite, positive mean; `label` = 0 where valid and LOW_SIGNAL where the
     sensor reported nothing (a real capture has no finer cause labels); `signal`, `ambient` = NaN (not recorded); no histogram, no further targets.
 """
@@ -107,7 +109,8 @@ def to_measurement(data: dict[str, np.ndarray], path: Path) -> Measurement:
     fr = np.asarray(data["fr"], np.float64)
     valid = np.asarray(data["mask"]).astype(bool) & np.isfinite(mean) & (mean > 0)
     d = np.where(valid, mean, np.nan).astype(np.float32).reshape(rows, cols)
-    uv = np.stack([(fr[:, 1] + fr[:, 3]) / 2, (fr[:, 0] + fr[:, 2]) / 2], axis=1).astype(np.float32)
+    uv = np.stack([(fr[:, 1] + fr[:, 3]) / 2, (fr[:, 0] + fr[:, 2]) / 2], axis=1) - 0.5  # slice → pixel centres
+    uv = uv.astype(np.float32)
     nan = np.full((rows, cols), np.nan, np.float32)
     h, w = np.asarray(data["rgb"]).shape[:2]
     return Measurement(
