@@ -1,0 +1,41 @@
+"""Type-check the installed layout of dtofsim with mypy.
+
+`cli/`, `renderers/` and `sensors/` install as `dtofsim.cli`, `dtofsim.renderers` and
+`dtofsim.sensors` (setuptools `package-dir`), which mypy cannot follow from the source tree. This
+lays the package out as it installs — a temporary folder of symlinks — and runs mypy on it with
+the settings in pyproject.toml; paths in the report are given relative to the repository.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MAPPED = {"cli": "cli", "renderers": "renderers", "sensors": "sensors"}
+
+
+def main() -> int:
+    with tempfile.TemporaryDirectory(prefix="dtofsim-mypy-") as tmp:
+        pkg = Path(tmp) / "dtofsim"
+        pkg.mkdir()
+        for entry in (ROOT / "dtofsim").iterdir():
+            if entry.name != "__pycache__":
+                os.symlink(entry, pkg / entry.name)
+        for sub, folder in MAPPED.items():
+            os.symlink(ROOT / folder, pkg / sub)
+        cmd = [sys.executable, "-m", "mypy", "--config-file", str(ROOT / "pyproject.toml"),
+               "--cache-dir", str(ROOT / ".mypy_cache"), str(pkg)]
+        run = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
+        out = (run.stdout + run.stderr).replace(str(pkg) + os.sep, "dtofsim/")
+        for sub, folder in MAPPED.items():
+            out = out.replace(f"dtofsim/{sub}/", f"{folder}/")
+        sys.stdout.write(out)
+        return run.returncode
+
+
+if __name__ == "__main__":
+    sys.exit(main())
