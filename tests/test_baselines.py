@@ -1,4 +1,4 @@
-"""Baseline simulations (Deltar, MIPI, DVSR, DEPTHOR; REFERENCE.md §3): plumbing and physics."""
+"""Baseline simulations (Deltar, MIPI, DVSR, DEPTHOR; docs/BASELINES.md): plumbing and physics."""
 
 from __future__ import annotations
 

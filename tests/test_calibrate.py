@@ -21,7 +21,7 @@ def test_tmf8829_figures_from_the_real_log(shared_data: Path) -> None:
     # ≈138 mm per logged bin = 4 raw bins (bin_shift 2) of ≈230 ps
     assert 120 < s.bin_m * 1000 < 155
     assert 1.5 <= s.pulse_fwhm_bins <= 3.0
-    assert 80 < s.ambient_per_bin < 160  # REFERENCE.md §2: ambient floor ≈ 100 counts per bin
+    assert 80 < s.ambient_per_bin < 160  # the log's median ambient floor is ≈100 counts per bin
     prof = dtofsim.load_profile("tmf8829-16x16")
     assert (prof.rows, prof.cols, prof.histogram.bins) == (16, 16, s.bins)
     assert prof.histogram.bin_width_ps == pytest.approx(s.bin_width_ps, rel=0.02)

@@ -11,7 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
-SOURCES = ("dtofsim", "cli", "renderers", "bench", "sensors", "ablations", "docs")
+SOURCES = ("dtofsim", "cli", "renderers", "bench", "sensors", "ablations", "docs", "tests")
 TOP = ("README.md", "pyproject.toml", "datasets.toml", ".ci/run")
 OUTSIDE = re.compile(r"REFERENCE\.md|MACHINE\.md|STYLE\.md|shared/design")
 # "docs/PHYSICS.md §7", "PHYSICS.md §2–3", "[INSTALL.md](INSTALL.md) §4", "PHYSICS.md §3, §5"
@@ -22,7 +22,7 @@ def _text_files() -> list[Path]:
     files = [ROOT / name for name in TOP if (ROOT / name).is_file()]
     for top in SOURCES:
         files += [p for p in (ROOT / top).rglob("*") if p.suffix in {".py", ".md", ".toml"}
-                  and "__pycache__" not in p.parts]
+                  and "__pycache__" not in p.parts and p != Path(__file__).resolve()]
     return sorted(files)
 
 

@@ -1,4 +1,4 @@
-"""dtofsim.metrics on hand-computed tiny examples (REFERENCE.md §4)."""
+"""dtofsim.metrics on hand-computed tiny examples (docs/METRICS.md)."""
 
 from __future__ import annotations
 
