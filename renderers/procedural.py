@@ -226,6 +226,58 @@ def _trs(center, scale, yaw_deg: float = 0.0) -> np.ndarray:
     return m
 
 
+# The kernel Dr.Jit compiles for a render depends on the scene's *structure* (how many shapes of
+# each type, in which order, how many BSDFs of each type, how many emitters of each type), not on
+# positions, sizes or colours, which live in buffers. Procedural rooms differ in structure, so
+# without care every room compiles new kernels (measured: 0.15–0.4 s per frame at 160×120, 2–4×
+# the render itself). `build_scene` therefore lays every room out in one canonical structure:
+# shapes grouped by type in a fixed order, each group padded with parked copies to a fixed count,
+# BSDF types padded to fixed counts, and parked emitters with zero power and zero sampling weight.
+# Parked shapes sit far below the closed room, so no ray reaches them; zero-weight emitters are
+# never sampled. Images keep their meaning; the kernels are compiled once per process (and are
+# then found in Dr.Jit's on-disk cache). `tests/test_renderers.py` checks the layout is shared.
+_MAX_OBJECTS, _MAX_PANELS, _MAX_LIGHTS = 10, 2, 3  # the ranges describe_room draws from
+_SHAPE_SLOTS = {  # shape group → count; rectangles carry the spare BSDFs (see _BSDF_SLOTS)
+    "rectangle": 0, "cube": _MAX_OBJECTS, "sphere": _MAX_OBJECTS, "cylinder": _MAX_OBJECTS,
+    "disk": _MAX_OBJECTS, "mesh": _MAX_OBJECTS, "area_light": _MAX_LIGHTS,
+}
+_BSDF_SLOTS = {  # BSDF kind → count: the most a room can hold (a cylinder brings two shapes)
+    "diffuse": 6 + 2 * _MAX_OBJECTS, "mirror": 2 * _MAX_OBJECTS + 1, "glass": 2 * _MAX_OBJECTS + 1,
+    "glossy": 2 * _MAX_OBJECTS,
+}
+_SHAPE_SLOTS["rectangle"] = sum(_BSDF_SLOTS.values()) - sum(
+    n for k, n in _SHAPE_SLOTS.items() if k not in ("rectangle", "area_light"))
+_POINT_LIGHT_SLOTS = _MAX_LIGHTS - 1  # the first light is always an area light
+_PARK_Y = -1000.0  # parked shapes: far below the floor
+
+
+def _bsdf_kind(mat: dict[str, Any]) -> str:
+    return "diffuse" if mat["kind"] in ("diffuse", "dark") else str(mat["kind"])
+
+
+def _parked(mi: Any, group: str, i: int, bsdf: dict[str, Any]) -> Any:
+    """A tiny shape of `group` far outside the room (never hit), carrying `bsdf`."""
+    T = mi.ScalarTransform4f
+    c = np.array([float(i), _PARK_Y - i, 0.0])
+    small = _trs(c, [1e-3] * 3)
+    if group in ("rectangle", "cube", "disk"):
+        return {"type": group, "to_world": T(small.tolist()), "bsdf": bsdf}
+    if group == "sphere":
+        return {"type": "sphere", "center": c.tolist(), "radius": 1e-3, "bsdf": bsdf}
+    if group == "cylinder":
+        return {"type": "cylinder", "p0": c.tolist(), "p1": (c + [0, 1e-3, 0]).tolist(), "radius": 1e-3, "bsdf": bsdf}
+    if group == "mesh":
+        import trimesh
+
+        return _mi_mesh(mi, f"parked_mesh{i}", trimesh.creation.box(extents=[1e-3] * 3), _trs(c, [1, 1, 1]),
+                        mi.load_dict(bsdf))
+    if group == "area_light":
+        return {"type": "rectangle", "to_world": T(small.tolist()),
+                "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.8}},
+                "emitter": {"type": "area", "radiance": {"type": "rgb", "value": 0.0}, "sampling_weight": 0.0}}
+    raise ValueError(group)
+
+
 def build_scene(desc: dict[str, Any], *, lights: bool = True, extra: dict[str, Any] | None = None,
                 specular_alpha: float | None = None) -> Any:
     """The Mitsuba scene of a `describe_room` description (current variant).
@@ -234,6 +286,8 @@ def build_scene(desc: dict[str, Any], *, lights: bool = True, extra: dict[str, A
     sensor, and room light must not land in the time histogram). No sensor is included: callers
     pass one to `mi.render`. `extra` entries are added to the scene dictionary as they are;
     `specular_alpha` makes mirrors and glass slightly rough (the transient path, see `transient`).
+    Every room has the same structure (see the note above `_SHAPE_SLOTS`), so one compiled
+    kernel renders them all.
     """
     import mitsuba as mi
 
@@ -241,7 +295,13 @@ def build_scene(desc: dict[str, Any], *, lights: bool = True, extra: dict[str, A
         raise ValueError(f"scene description: kind {desc.get('kind')!r} is not 'procedural'")
     w, h, d = desc["room_m"]
     T = mi.ScalarTransform4f
-    scene: dict[str, Any] = {"type": "scene"}
+    groups: dict[str, list[tuple[str, Any]]] = {g: [] for g in _SHAPE_SLOTS}
+    kinds = dict.fromkeys(_BSDF_SLOTS, 0)
+
+    def add(group: str, name: str, entry: Any, mat: dict[str, Any]) -> None:
+        groups[group].append((name, entry))
+        kinds[_bsdf_kind(mat)] += 1
+
     # Rectangles span [-1, 1]² in their local xy plane; (u, v) are chosen so the normal faces in.
     ex, ey, ez = np.eye(3)
     rect = {
@@ -253,46 +313,84 @@ def build_scene(desc: dict[str, Any], *, lights: bool = True, extra: dict[str, A
         "wall_x1": ([w, h / 2, d / 2], ez * d / 2, ey * h / 2),
     }
     for s in desc["surfaces"]:
-        scene[s["name"]] = {"type": "rectangle", "to_world": T(_frame(*rect[s["name"]]).tolist()),
-                            "bsdf": _bsdf(s["material"], specular_alpha)}
+        add("rectangle", s["name"], {"type": "rectangle", "to_world": T(_frame(*rect[s["name"]]).tolist()),
+                                     "bsdf": _bsdf(s["material"], specular_alpha)}, s["material"])
 
     for o in desc["objects"]:
-        c, size, shape = np.asarray(o["center_m"]), np.asarray(o["size_m"]), o["shape"]
-        bsdf = _bsdf(o["material"], specular_alpha)
+        c, size, shape, mat = np.asarray(o["center_m"]), np.asarray(o["size_m"]), o["shape"], o["material"]
+        bsdf = _bsdf(mat, specular_alpha)
         if shape == "box":
-            scene[o["name"]] = {"type": "cube", "to_world": T(_trs(c, size / 2, o["yaw_deg"]).tolist()), "bsdf": bsdf}
+            add("cube", o["name"], {"type": "cube", "to_world": T(_trs(c, size / 2, o["yaw_deg"]).tolist()),
+                                    "bsdf": bsdf}, mat)
         elif shape == "sphere":
-            scene[o["name"]] = {"type": "sphere", "center": c.tolist(), "radius": float(size.min() / 2), "bsdf": bsdf}
+            add("sphere", o["name"], {"type": "sphere", "center": c.tolist(), "radius": float(size.min() / 2),
+                                      "bsdf": bsdf}, mat)
         elif shape == "cylinder":
             r = float(min(size[0], size[2]) / 2)
-            scene[o["name"]] = {"type": "cylinder", "p0": [c[0], 0.0, c[2]], "p1": [c[0], float(size[1]), c[2]],
-                                "radius": r, "bsdf": bsdf}
-            scene[o["name"] + "_cap"] = {"type": "disk", "bsdf": bsdf,
-                                         "to_world": T(_frame([c[0], size[1], c[2]], ex * r, -ez * r).tolist())}
+            add("cylinder", o["name"], {"type": "cylinder", "p0": [c[0], 0.0, c[2]], "p1": [c[0], float(size[1]), c[2]],
+                                        "radius": r, "bsdf": bsdf}, mat)
+            add("disk", o["name"] + "_cap", {"type": "disk", "bsdf": bsdf,
+                                             "to_world": T(_frame([c[0], size[1], c[2]], ex * r, -ez * r).tolist())}, mat)
         elif shape == "panel":
             u = {0: ex, 1: -ex, 2: -ez, 3: ez}[int(o["wall"])]
-            scene[o["name"]] = {"type": "rectangle", "bsdf": bsdf,
-                                "to_world": T(_frame(c, u * size[0] / 2, ey * size[1] / 2).tolist())}
+            add("rectangle", o["name"], {"type": "rectangle", "bsdf": bsdf,
+                                         "to_world": T(_frame(c, u * size[0] / 2, ey * size[1] / 2).tolist())}, mat)
         else:
             tm = _trimesh_of(o)
-            scene[o["name"]] = _mi_mesh(mi, o["name"], tm, _trs(c, [1, 1, 1], o["yaw_deg"]), mi.load_dict(bsdf))
+            add("mesh", o["name"], _mi_mesh(mi, o["name"], tm, _trs(c, [1, 1, 1], o["yaw_deg"]), mi.load_dict(bsdf)), mat)
 
+    points: list[tuple[str, Any]] = []
     if lights:
         for li in desc["lights"]:
             if li["kind"] == "area":
                 sx, sz = li["size_m"]
                 m = _frame(li["center_m"], ex * sx / 2, ez * sz / 2)  # normal faces down
-                scene[li["name"]] = {"type": "rectangle", "to_world": T(m.tolist()),
-                                     "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.8}},
-                                     "emitter": {"type": "area", "radiance": {"type": "rgb", "value": li["radiance"]}}}
+                groups["area_light"].append((li["name"], {
+                    "type": "rectangle", "to_world": T(m.tolist()),
+                    "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.8}},
+                    "emitter": {"type": "area", "radiance": {"type": "rgb", "value": li["radiance"]}}}))
             else:
-                scene[li["name"]] = {"type": "point", "position": li["center_m"],
-                                     "intensity": {"type": "rgb", "value": li["intensity"]}}
+                points.append((li["name"], {"type": "point", "position": li["center_m"],
+                                            "intensity": {"type": "rgb", "value": li["intensity"]}}))
+
+    # Spare BSDFs, one per parked shape, so every room holds the same BSDF types in the same counts.
+    spare = [k for k, n in _BSDF_SLOTS.items() for _ in range(n - kinds[k])]
+    spare_mat = {"diffuse": {"kind": "diffuse", "rgb": [0.5, 0.5, 0.5]}, "mirror": {"kind": "mirror"},
+                 "glass": {"kind": "glass", "ior": 1.5}, "glossy": {"kind": "glossy", "alpha": 0.2}}
+    scene: dict[str, Any] = {"type": "scene"}
+    for group, slots in _SHAPE_SLOTS.items():
+        if len(groups[group]) > slots:
+            raise ValueError(f"scene description: {len(groups[group])} {group} shapes, at most {slots}")
+        scene.update(groups[group])
+        for i in range(len(groups[group]), slots):
+            bsdf = {} if group == "area_light" else _bsdf(spare_mat[spare.pop()], specular_alpha)
+            scene[f"parked_{group}{i}"] = _parked(mi, group, i, bsdf)
+    if spare:  # the slot tables above are inconsistent with describe_room
+        raise AssertionError(f"build_scene: {len(spare)} spare BSDFs without a parked shape")
+    if lights:
+        scene.update(points)
+        for i in range(len(points), _POINT_LIGHT_SLOTS):
+            scene[f"parked_point{i}"] = {"type": "point", "position": [float(i), _PARK_Y, 0.0],
+                                         "intensity": {"type": "rgb", "value": 0.0}, "sampling_weight": 0.0}
     scene.update(extra or {})
     # parallel=False, optimize=False: parallel loading and the merging of identical objects order
     # shapes and emitters differently from run to run,
     # which changes which light a random number picks (same image in expectation, other noise).
-    return mi.load_dict(scene, parallel=False, optimize=False)
+    built = mi.load_dict(scene, parallel=False, optimize=False)
+    _opaque_parameters(mi, built)
+    return built
+
+
+def _opaque_parameters(mi: Any, scene: Any) -> None:
+    """Turn the scene's JIT literals (a point light's position, an emitter's radiance) into buffers,
+    so they are inputs of the compiled kernel rather than constants baked into it."""
+    if mi.variant().startswith("scalar"):
+        return
+    import drjit as dr
+
+    params = mi.traverse(scene)
+    values = [params[k] for k in params.keys()]  # noqa: SIM118  (SceneParameters is not a dict)
+    dr.make_opaque(*[v for v in values if isinstance(v, dr.ArrayBase) and dr.is_jit_v(type(v))])
 
 
 def _frame(center: Any, u: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -35,7 +35,7 @@ from typing import Any
 
 from ..atomic import atomic_write_text
 from ..shards.manifest import Manifest, job_id
-from .config import AblationConfig, ConfigError, TestSet, Variant, load_config
+from .config import AblationConfig, ConfigError, Variant, load_config
 from .shards import (
     AblationError,
     check_no_overlap,
@@ -72,11 +72,6 @@ class RunTask:
     test_dir: str
     key: str
     record: dict[str, Any] = field(default_factory=dict)
-
-
-def run_key(cfg: AblationConfig, variant: Variant, seed: int, train_id: str, test_id: str) -> str:
-    """Hash of everything a run's result depends on (a changed config never reuses a DONE run)."""
-    return _hash(run_inputs(cfg, variant, seed, train_id, test_id))
 
 
 def _hash(d: dict[str, Any]) -> str:
@@ -442,8 +437,3 @@ def _baselines(cfg: AblationConfig, test_dir: Path, test_id: str, out: Path, log
     rows = {name: {k: _finite(v) for k, v in m.items()} for name, m in rows.items()}
     atomic_write_text(path, json.dumps({"test_job": test_id, "prior": cfg.prior, "rows": rows}, indent=2) + "\n")
     return rows
-
-
-def describe_test(t: TestSet) -> str:
-    """The test set in words, for logs."""
-    return f"{t.sim_label()} seed {t.seed} on {t.source}"
