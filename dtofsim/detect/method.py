@@ -34,6 +34,8 @@ import numpy as np
 from .terms import global_rank_term, region_term
 
 __all__ = [
+    "DEFAULT_METHOD",
+    "METHODS",
     "DetectionResult",
     "detect_anomalies",
     "gated_threshold",
@@ -142,6 +144,13 @@ def gated_threshold(
     return t_otsu, w
 
 
+METHODS = ("depthor++", "robust")
+"""Detector methods of `detect_anomalies`: the paper's (§III-C) and `dtofsim.detect.robust`."""
+DEFAULT_METHOD = "robust"
+"""The method `dtofsim detect`, `eval --detect` and the model pipeline use unless told otherwise
+(chosen on `bench/detect_quality.py`; docs/DETECTOR.md §6)."""
+
+
 def _check(name: str, a: np.ndarray, n: int | None, positive: bool, hint: str = "") -> np.ndarray:
     a = np.asarray(a, np.float64)
     if a.ndim != 1:
@@ -176,8 +185,14 @@ def detect_anomalies(
     device: str | None = None,
     dtype: str = "float64",
     threads: int = 1,
+    method: str = "depthor++",
+    sigma: np.ndarray | None = None,
 ) -> DetectionResult:
     """Score N dToF points against an MDE prior and flag the inconsistent ones (DEPTHOR++ §III-C).
+
+    `method="depthor++"` (this function's default, unchanged) is the paper's detector;
+    `method="robust"` is `dtofsim.detect.robust` (docs/DETECTOR.md §6), the default of
+    `dtofsim detect`, `eval --detect` and the model pipeline (`DEFAULT_METHOD`).
 
     Args:
         depth: (N,) sensor depths, > 0 (metres; any positive unit works).
@@ -186,10 +201,18 @@ def detect_anomalies(
         delta, alpha, eps, p, k, u, gate_low, gate_high: the paper's hyperparameters.
         tol: 0 = exact region term; > 0 drops pairs with w < tol (each S_i changes by < tol).
         backend, device, dtype, threads: see `dtofsim.detect.terms.region_term`.
+            The paper's hyperparameters and these apply to "depthor++" only.
+        method: "depthor++" or "robust" (`METHODS`).
+        sigma: (N,) per-point range σ in the unit of depth, ≥ 0 (e.g. `Measurement.sigma`);
+            used by "robust" (widens each point's scale), checked and ignored by "depthor++".
 
     Raises:
-        ValueError: N < 3, mismatched lengths, NaN/inf, or non-positive depths.
+        ValueError: N < 3, mismatched lengths, NaN/inf, non-positive depths, unknown method,
+            negative sigma.
     """
+    if method not in METHODS:
+        names = ", ".join(map(repr, METHODS))
+        raise ValueError(f"detect_anomalies: method must be one of {names}, got {method!r}")
     d = _check("depth", depth, None, True)
     n = d.shape[0]
     if n < 3:
@@ -201,6 +224,16 @@ def detect_anomalies(
         raise ValueError(f"detect_anomalies: uv must have shape ({n}, 2), got {q.shape}")
     if not np.isfinite(q).all():
         raise ValueError("detect_anomalies: uv has NaN/infinite values")
+    sig = None
+    if sigma is not None:
+        sig = _check("sigma", sigma, n, False)
+        if (sig < 0).any():
+            i = int(np.flatnonzero(sig < 0)[0])
+            raise ValueError(f"detect_anomalies: sigma must be >= 0, got {sig[i]:.6g} at index {i}")
+    if method == "robust":
+        from .robust import detect_robust  # imports this module: resolved at call time
+
+        return detect_robust(d, r, q, sig)
     g = np.tanh(np.abs(global_rank_term(d) - global_rank_term(r)) / delta)
     s = region_term(d, r, q, alpha=alpha, eps=eps, tol=tol, backend=backend, device=device,
                     dtype=dtype, threads=threads)
