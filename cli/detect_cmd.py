@@ -1,4 +1,4 @@
-"""`dtofsim detect DIR`: flag wrong dToF points in shards (DEPTHOR++ §III-C) and score them."""
+"""`dtofsim detect DIR`: flag wrong dToF points in shards and score them (docs/DETECTOR.md)."""
 
 from __future__ import annotations
 
@@ -16,12 +16,15 @@ import click
               help="Depth Anything V2: small/base/large, a hub id, or a local directory with config.json + model.safetensors.")
 @click.option("--strength", type=float, default=1.0, show_default=True, help="Synthetic prior: error strength (0 = exact up to scale).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Root seed of the synthetic prior (per frame: SeedSequence([seed, frame_index])).")
-@click.option("--backend", type=click.Choice(["auto", "numba", "numpy", "torch"]), default="auto", show_default=True, help="Where the region term runs (auto: the fused numba kernel on the CPU).")
+@click.option("--detect-method", "detect_method", type=click.Choice(["robust", "depthor++"]), default="robust",
+              show_default=True, help="robust: affine-fitted prior, isolated and clustered outliers (docs/DETECTOR.md §6); "
+              "depthor++: the paper's §III-C detector exactly.")
+@click.option("--backend", type=click.Choice(["auto", "numba", "numpy", "torch"]), default="auto", show_default=True, help="depthor++: where the region term runs (auto: the fused numba kernel on the CPU).")
 @click.option("--device", default=None, help="torch device for --backend torch and the MDE (default: cuda if available).")
-@click.option("--tol", type=float, default=0.0, show_default=True, help="Drop kernel weights below tol (each region score moves < tol); 0 = exact.")
+@click.option("--tol", type=float, default=0.0, show_default=True, help="depthor++: drop kernel weights below tol (each region score moves < tol); 0 = exact.")
 @click.option("--write/--no-write", default=True, show_default=True, help="Store masks as zone_anomaly in each shard.")
 @click.option("--store-prior", is_flag=True, help="Also store a computed prior as mde_inv.")
-def detect(directory, prior, mde_model, strength, seed, backend, device, tol, write, store_prior):
+def detect(directory, prior, mde_model, strength, seed, detect_method, backend, device, tol, write, store_prior):
     """Run the anomaly detector on every frame of the shards in DIRECTORY and print P/R/F1."""
     from dtofsim import mde
     from dtofsim.detect.shards import detect_directory
@@ -35,7 +38,8 @@ def detect(directory, prior, mde_model, strength, seed, backend, device, tol, wr
     command = shlex.join(["dtofsim", *sys.argv[1:]])
     try:
         counts = detect_directory(directory, model, seed, write=write, store_prior=store_prior,
-                                  command=command, backend=backend, device=device, tol=tol)
+                                  command=command, method=detect_method, backend=backend, device=device,
+                                  tol=tol)
     except (ValueError, FileNotFoundError, OSError) as err:
         raise click.ClickException(str(err)) from err
     click.echo(f"{'shard':<20} {'TP':>6} {'FP':>6} {'FN':>6} {'precision':>9} {'recall':>7} {'F1':>6}")

@@ -4,7 +4,9 @@ Per frame: points = valid zones with a finite positive depth; d = zone_depth, r 
 inverse depth bilinearly sampled at zone_uv and turned into relative depth ordered like depth
 (`dtofsim.mde.relative_from_inverse`), p = zone_uv / (W, H). Frames with fewer than 3 points
 flag nothing. Ground truth: wrong = zone_valid & zone_label != 0 (`dtofsim.labels`). Masks are
-stored as `zone_anomaly` (N, R, C) bool in each shard.
+stored as `zone_anomaly` (N, R, C) bool in each shard. `method` defaults to `DEFAULT_METHOD`
+("robust", docs/DETECTOR.md §6), which also gets each zone's `zone_sigma`; "depthor++" is the
+paper's §III-C.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import numpy as np
 from ..labels import wrong_value_mask
 from ..mde.base import MDEPrior, relative_from_inverse, sample_at_uv
 from ..shards.update import shard_paths, update_shard
-from .method import detect_anomalies
+from .method import DEFAULT_METHOD, detect_anomalies
 
 __all__ = ["Counts", "detect_frame", "detect_directory"]
 
@@ -60,8 +62,12 @@ class Counts:
 
 
 def detect_frame(zone_depth: np.ndarray, zone_valid: np.ndarray, zone_uv: np.ndarray,
-                 inv: np.ndarray, **kw: Any) -> np.ndarray:
-    """(R, C) bool anomaly mask of one frame given the prior's (H, W) inverse depth."""
+                 inv: np.ndarray, *, method: str = DEFAULT_METHOD,
+                 zone_sigma: np.ndarray | None = None, **kw: Any) -> np.ndarray:
+    """(R, C) bool anomaly mask of one frame given the prior's (H, W) inverse depth.
+
+    zone_sigma: (R, C) range σ in metres (NaN or missing: 0); passed to the detector as `sigma`.
+    """
     h, w = inv.shape
     d = np.asarray(zone_depth, np.float64)
     inv_at = sample_at_uv(inv, zone_uv)
@@ -71,13 +77,17 @@ def detect_frame(zone_depth: np.ndarray, zone_valid: np.ndarray, zone_uv: np.nda
         return mask
     r = relative_from_inverse(inv_at[pts])
     uv = np.asarray(zone_uv, np.float64)[pts] / np.array([w, h], np.float64)
-    mask[pts] = detect_anomalies(d[pts], r, uv, **kw).mask
+    sigma = None
+    if zone_sigma is not None:
+        sig = np.asarray(zone_sigma, np.float64)[pts]
+        sigma = np.where(np.isfinite(sig) & (sig > 0), sig, 0.0)
+    mask[pts] = detect_anomalies(d[pts], r, uv, method=method, sigma=sigma, **kw).mask
     return mask
 
 
 def detect_directory(directory: str | Path, prior: MDEPrior | None = None, seed: int = 0, *,
                      write: bool = True, store_prior: bool = False, command: str = "",
-                     **detect_kw: Any) -> Counts:
+                     method: str = DEFAULT_METHOD, **detect_kw: Any) -> Counts:
     """Detect on every frame of every shard; `prior=None` uses the stored `mde_inv`."""
     import hdf5plugin  # noqa: F401
 
@@ -94,8 +104,11 @@ def detect_directory(directory: str | Path, prior: MDEPrior | None = None, seed:
             else:
                 inv = predict_shard(f, prior, seed, offset)
             zd, zv, zl, zuv = (f[k][:] for k in ("zone_depth", "zone_valid", "zone_label", "zone_uv"))
+            zs = f["zone_sigma"][:] if "zone_sigma" in f else None
         offset += zd.shape[0]
-        masks = np.stack([detect_frame(zd[i], zv[i], zuv[i], inv[i], **detect_kw) for i in range(zd.shape[0])])
+        masks = np.stack([detect_frame(zd[i], zv[i], zuv[i], inv[i], method=method,
+                                       zone_sigma=None if zs is None else zs[i], **detect_kw)
+                          for i in range(zd.shape[0])])
         truth = wrong_value_mask(zv, zl)
         considered = zv.astype(bool) & np.isfinite(zd)
         shard = Counts()
@@ -104,7 +117,11 @@ def detect_directory(directory: str | Path, prior: MDEPrior | None = None, seed:
         total.per_shard[path.name] = shard
         if write:
             data: dict[str, np.ndarray] = {"zone_anomaly": masks}
-            attrs = {"detector": f"DEPTHOR++ §III-C {detect_kw or 'defaults'}"}
+            if method == "depthor++":
+                attrs = {"detector": f"DEPTHOR++ §III-C {detect_kw or 'defaults'}"}
+            else:
+                used = "used" if zs is not None else "absent"
+                attrs = {"detector": f"{method} (docs/DETECTOR.md §6), zone_sigma {used}"}
             if prior is not None and store_prior:
                 data["mde_inv"] = inv
                 attrs["mde_prior"] = f"{prior!r} seed={int(seed)}"

@@ -3,8 +3,9 @@
 Rows (all scored with `dtofsim.metrics`, per image then averaged over images):
 - model: the network on the sparse input as stored.
 - model+detect (with `detect=True`): the same after removing the points that
-  `dtofsim.detect.detect_anomalies` flags (DEPTHOR++ §III-C), to reproduce the paper's
-  with/without-detection comparison. The detector gets the point depths, the prior's relative
+  `dtofsim.detect.detect_anomalies` flags (`detect_method`, default "robust", docs/DETECTOR.md
+  §6; "depthor++" is the paper's §III-C), to reproduce the paper's with/without-detection
+  comparison. The detector gets the point depths, the prior's relative
   depth 1/mde_inv at the same pixels (ordered like depth) and uv normalised by (W, H).
 - raw: the sensor points themselves, scored at the sparse pixels only (EWMAE and MIPI need an
   image grid and are left out for this row).
@@ -28,6 +29,8 @@ from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
 from torch.utils.data import DataLoader, Dataset
 
 from .. import metrics as M
+from ..detect.method import DEFAULT_METHOD
+from .device import autocast, resolve_device
 from .net import CompletionNet
 from .prior import Indexed, batch_prior
 
@@ -78,7 +81,8 @@ def prior_affine(sparse: np.ndarray, mde_inv: np.ndarray) -> np.ndarray:
     return 1.0 / np.clip(inv, 1.0 / M.MAX_DEPTH_M, 1.0 / M.MIN_DEPTH_M)
 
 
-def detect_mask_sparse(sparse: np.ndarray, mde_inv: np.ndarray) -> tuple[np.ndarray, int]:
+def detect_mask_sparse(sparse: np.ndarray, mde_inv: np.ndarray,
+                       method: str = DEFAULT_METHOD) -> tuple[np.ndarray, int]:
     """Sparse map with the detector's anomalies removed, and how many were removed."""
     from dtofsim.detect.method import detect_anomalies
 
@@ -90,7 +94,7 @@ def detect_mask_sparse(sparse: np.ndarray, mde_inv: np.ndarray) -> tuple[np.ndar
     rel = 1.0 / np.maximum(inv, 1e-6 * max(float(inv.max()), 1e-6))
     h, w = sparse.shape
     uv = np.stack([(xs + 0.5) / w, (ys + 0.5) / h], 1)
-    flagged = detect_anomalies(d, rel, uv).mask
+    flagged = detect_anomalies(d, rel, uv, method=method).mask
     out = sparse.copy()
     out[ys[flagged], xs[flagged]] = 0.0
     return out, int(flagged.sum())
@@ -106,9 +110,19 @@ BASELINES: dict[str, Callable[..., np.ndarray]] = {
 @torch.no_grad()
 def evaluate(model: CompletionNet | None, dataset: Dataset, prior_mode: str = "shard", *, detect: bool = False,
              baselines: bool = True, seed: int = 0, batch_size: int = 2, max_items: int = 0,
-             device: str | torch.device = "cpu") -> dict[str, dict[str, float]]:
-    """{row name: metrics} over the dataset (see the module docstring for the rows)."""
-    device = torch.device(device)
+             device: str | torch.device = "cpu",
+             detect_method: str = DEFAULT_METHOD, precision: str = "auto") -> dict[str, dict[str, float]]:
+    """{row name: metrics} over the dataset (see the module docstring for the rows).
+
+    device: auto | cpu | cuda[:N]; precision: the model's autocast (dtofsim.model.device).
+    """
+    device = resolve_device(device)
+
+    def run(rgb: torch.Tensor, sp: torch.Tensor, prior: torch.Tensor | None) -> np.ndarray:
+        assert model is not None
+        with autocast(device, precision):
+            out = model(rgb.to(device), sp.to(device), prior)["depth"]
+        return out[:, 0].float().cpu().numpy()
     n = len(dataset) if max_items <= 0 else min(max_items, len(dataset))
     loader = DataLoader(torch.utils.data.Subset(Indexed(dataset), range(n)), batch_size=batch_size, shuffle=False)
     rows: dict[str, list[dict[str, float]]] = {}
@@ -130,16 +144,16 @@ def evaluate(model: CompletionNet | None, dataset: Dataset, prior_mode: str = "s
         if model is not None and model.cfg.use_prior and model_prior is None:
             raise ValueError(f"evaluate: the checkpoint's model ({model.cfg.name}) uses a prior; pass --prior shard|synthetic")
         if model is not None:
-            pred = model(batch["rgb"].float().to(device), sparse_t.to(device), model_prior)["depth"][:, 0].cpu().numpy()
+            pred = run(batch["rgb"].float(), sparse_t, model_prior)
             rows.setdefault("model", []).extend(M.compute_image(pred[i], gt[i], sparse[i]) for i in range(len(gt)))
             if detect:
                 cleaned = []
                 for i in range(len(gt)):
-                    s_i, k = detect_mask_sparse(sparse[i], prior_np[i])
+                    s_i, k = detect_mask_sparse(sparse[i], prior_np[i], detect_method)
                     cleaned.append(s_i)
                     removed += k
                 clean = torch.from_numpy(np.stack(cleaned)[:, None]).float()
-                pred = model(batch["rgb"].float().to(device), clean.to(device), model_prior)["depth"][:, 0].cpu().numpy()
+                pred = run(batch["rgb"].float(), clean, model_prior)
                 rows.setdefault("model+detect", []).extend(
                     M.compute_image(pred[i], gt[i], sparse[i]) for i in range(len(gt)))
         if baselines:
