@@ -139,15 +139,17 @@ class ShardDataset(Dataset):
         return read_frame(self._file(name), i)
 
     def _simulate(self, rec: dict[str, Any]) -> dict[str, Any]:
+        from .sim.baselines.prep import prepare_frame
         from .sim.simulate import simulate
 
         if self._profile is None:
             self._profile = _profile_from_text(self.attrs["profile_toml"], f"{self.root}/{self._names[0]}:profile_toml")
-        m = simulate(to_frame(rec), self._profile, seed=epoch_seed(self.root_seed, self.epoch),
+        frame = prepare_frame(self.preset, to_frame(rec))  # a baseline's own GT pre-processing
+        m = simulate(frame, self._profile, seed=epoch_seed(self.root_seed, self.epoch),
                      sample_id=int(rec["frame_index"]), preset=self.preset, components=self.components,
                      keep_histogram=False)
         rec = dict(rec)
-        rec.update(zone_depth=m.depth, zone_valid=m.valid, zone_label=m.label, zone_uv=m.uv)
+        rec.update(depth=frame.depth, zone_depth=m.depth, zone_valid=m.valid, zone_label=m.label, zone_uv=m.uv)
         return rec
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:

@@ -130,55 +130,127 @@ def test_deltar_largest_run_and_floor():
     assert (few.label[:4, :4] == L.OUT_OF_RANGE).all()
 
 
-def test_deltar_train_drop():
+def test_deltar_drop_samples_with_replacement():
+    """Deltar draws int(0.34·n) of the n valid zones with replacement: ≈ 1 − e^−0.34 ≈ 29 % dropped."""
     prof = dtofsim.load_profile("phone-40x30")
     frame = make_frame(prof, 2.0)
-    m = deltar(frame, prof, np.random.default_rng(1), drop_fraction=DROP_FRACTION_TRAIN)
-    share = (m.label == L.RANDOM_BLANK).mean()
-    assert abs(share - 0.34) < 0.05
-    assert not m.valid[m.label == L.RANDOM_BLANK].any()
-    train = BASELINES["deltar-train"](frame, prof, np.random.default_rng(1))
-    np.testing.assert_array_equal(train.label, m.label)
+    shares = []
+    for s in range(6):
+        m = deltar(frame, prof, np.random.default_rng(s), drop_fraction=DROP_FRACTION_TRAIN)
+        dropped = (m.label == L.RANDOM_BLANK).sum()
+        assert 0 < dropped < int(prof.rows * prof.cols * DROP_FRACTION_TRAIN)  # repeats: fewer than drawn
+        assert not m.valid[m.label == L.RANDOM_BLANK].any()
+        shares.append(dropped / (prof.rows * prof.cols))
+    assert np.mean(shares) == pytest.approx(1 - np.exp(-DROP_FRACTION_TRAIN), abs=0.01)
     with pytest.raises(ValueError, match="drop_fraction"):
         deltar(frame, prof, np.random.default_rng(1), drop_fraction=1.5)
+
+
+def test_deltar_train_6x6_blocks_of_64px_on_the_crop():
+    prof = dtofsim.load_profile("vl53l5cx")
+    crop = make_frame(prof, 2.01)  # at the training crop's own size the blocks are 64 px
+    h, w = 416, 544
+    f = w / (2 * np.tan(np.deg2rad(prof.camera.hfov_deg) / 2))
+    crop = dtofsim.Frame(np.full((h, w, 3), 128, np.uint8), np.full((h, w), 2.01, np.float32),
+                         intrinsics_matrix(f, f, (w - 1) / 2, (h - 1) / 2))
+    m = BASELINES["deltar-train"](crop, prof, np.random.default_rng(0))
+    inner = np.zeros((8, 8), bool)
+    inner[1:7, 1:7] = True
+    assert (m.label[~inner] == L.OUTSIDE_FOV).all() and not m.valid[~inner].any()
+    assert np.isin(m.label[inner], [L.ACCURATE, L.RANDOM_BLANK]).all()
+    assert (m.histogram[inner].sum(axis=-1) == 64 * 64).all()
+    np.testing.assert_allclose(np.diff(m.uv[1:7, 1:7, 0], axis=1), 64.0)
+    np.testing.assert_allclose(m.uv[1, 1], ((w - 384) / 2 + 31.5, (h - 384) / 2 + 31.5))
+    np.testing.assert_allclose(m.depth[m.valid], 2.02, atol=1e-5)
+    # the 20-count floor is per 64² px: a block with 19 pixels in a bin keeps nothing of it
+    depth = np.full((h, w), 2.01, np.float32)
+    depth[16:16 + 384, 80:80 + 384][::64, :19] = 3.0  # 19 px at 3 m in the top row of each block
+    m = BASELINES["deltar-train"](dtofsim.Frame(crop.rgb, depth, crop.intrinsics), prof, np.random.default_rng(0))
+    np.testing.assert_allclose(m.sigma[m.valid], 0.0, atol=1e-6)
 
 
 # ---------------------------------------------------------------- mipi
 
 
-def test_mipi_noise_grows_with_depth():
+def test_mipi_no_depth_noise_by_default():
+    prof = dtofsim.load_profile("phone-40x30")
+    h, w = prof.camera.height, prof.camera.width
+    depth = (1.0 + np.arange(w)[None, :] / w + np.arange(h)[:, None] / h).astype(np.float32)
+    m = dtofsim.simulate(make_frame(prof, depth), prof, seed=2, preset="mipi")
+    gt, _ = sample_nearest(depth, m.uv.astype(np.float64))
+    assert m.valid.mean() > 0.5
+    np.testing.assert_array_equal(m.depth[m.valid], gt[m.valid])  # exact GT samples
+    assert np.isnan(m.sigma).all()
+    np.testing.assert_array_equal(m.uv, np.round(m.uv))  # whole pixels, as the loader rounds
+
+
+def test_mipi_optional_depth_noise_grows_with_depth():
     prof = dtofsim.load_profile("phone-40x30")
     errs = {}
     for d in (1.0, 4.0):
         e = []
-        for s in range(8):
-            m = dtofsim.simulate(make_frame(prof, d), prof, seed=s, preset="mipi")
-            assert m.valid.mean() > 0.9 and (m.label[m.valid] == 0).all()  # pincushion may push corners out
+        for s in range(6):
+            m = mipi(make_frame(prof, d), prof, np.random.default_rng(s), depth_noise=0.01)
             e.append(m.depth[m.valid] - d)
             np.testing.assert_allclose(m.sigma[m.valid] / d, m.sigma[m.valid][0] / d, rtol=1e-5)
         errs[d] = np.concatenate(e)
     s1, s4 = errs[1.0].std(), errs[4.0].std()
     assert 0.002 < s1 < 0.03  # 1 % · ρ, ρ ≈ 1
     assert 3.5 < s4 / s1 < 4.5
-    assert abs(errs[4.0].mean()) < 3 * s4 / np.sqrt(errs[4.0].size)
+    with pytest.raises(ValueError, match="depth_noise"):
+        mipi(make_frame(prof, 1.0), prof, np.random.default_rng(0), depth_noise=-1.0)
 
 
-def test_mipi_staggered_grid():
-    prof = dtofsim.load_profile("vl53l5cx")
-    m = mipi(make_frame(prof, 2.0), prof, np.random.default_rng(5))
-    dx = np.diff(m.uv[..., 0], axis=1)
-    stride = np.median(dx)
-    assert 40 * 0.98 < stride < 59 * 1.05
-    shift = np.median(m.uv[1::2, 0, 0] - m.uv[0::2, 0, 0])
-    assert abs(shift - stride / 2) < 2.0
-    # r_d = r_u + k·r_u³ about the principal point, r in units of `unit_px`
+def test_mipi_distortion_radius_in_crop_pixels():
+    """r is in pixels of the 256-px crop (min(H, W) / 256 frame px each): at 640×480 the spacing of
+    the outermost spots of the middle row grows by ≥ 1 + 3·1e-5·r² (r ≈ 130 crop px) ≈ 1.5×."""
+    prof = dtofsim.load_profile("phone-40x30")
+    frame = make_frame(prof, 2.0)
+    for s in range(6):
+        m = mipi(frame, prof, np.random.default_rng(s))
+        row = m.uv[prof.rows // 2, :, 0].astype(np.float64)
+        gaps = np.diff(row)
+        centre_gap = gaps[len(gaps) // 2 - 2: len(gaps) // 2 + 2].mean()
+        assert gaps[0] / centre_gap > 1.3 and gaps[-1] / centre_gap > 1.3
+    # r_d = r_u + k·r_u³ about `centre`, r in units of `unit_px`
     pts = np.array([[100.0, 50.0], [130.0, 90.0], [100.0 + 3 * 20.0, 50.0 + 4 * 20.0]])
     out = pincushion(pts, np.array([100.0, 50.0]), 4e-5, 20.0)
     np.testing.assert_allclose(out[0], pts[0])
     np.testing.assert_allclose(out[2], [100.0 + 3 * 20.0 * (1 + 4e-5 * 25), 50.0 + 4 * 20.0 * (1 + 4e-5 * 25)])
-    assert np.linalg.norm(out[1] - pts[0]) > np.linalg.norm(pts[1] - pts[0])
+
+
+def test_mipi_offset_moves_the_distortion_centre_not_the_grid(monkeypatch):
+    import dtofsim.sim.baselines.mipi as mipi_mod
+
+    prof = dtofsim.load_profile("vl53l5cx")
+    frame = make_frame(prof, 2.0)
+    h, w = frame.shape
+    monkeypatch.setattr(mipi_mod, "K_RANGE", (0.0, 0.0))
+    monkeypatch.setattr(mipi_mod, "JITTER_MAX_PX", 0.0)
+    for s in range(5):  # no distortion: the staggered grid sits centred, whatever the offset draw
+        uv = mipi(frame, prof, np.random.default_rng(s)).uv.reshape(-1, 2)
+        box = (uv.min(axis=0) + uv.max(axis=0)) / 2
+        np.testing.assert_allclose(box, ((w - 1) / 2, (h - 1) / 2), atol=0.51)
+    monkeypatch.setattr(mipi_mod, "K_RANGE", (5e-5, 5e-5))
+    centres = []
+    for s in range(5):  # with distortion, the undistorted point moves with the drawn centre
+        uv = mipi(frame, prof, np.random.default_rng(s)).uv.reshape(-1, 2)
+        centres.append((uv.min(axis=0) + uv.max(axis=0)) / 2)
+    assert np.ptp(np.array(centres), axis=0).max() > 5.0
+
+
+def test_mipi_staggered_grid_and_max_depth():
+    prof = dtofsim.load_profile("vl53l5cx")
+    m = mipi(make_frame(prof, 2.0), prof, np.random.default_rng(5))
+    dx = np.diff(m.uv[3:5, 3:5, 0], axis=1)  # near the centre, where the distortion is mild
+    stride = np.median(dx)
+    assert 40 * 0.98 < stride < 59 * 1.1
+    shift = np.median(m.uv[1::2, 3, 0] - m.uv[0::2, 3, 0])
+    assert abs(shift - stride / 2) < 3.0
     kept = mipi(make_frame(prof, 2.0), prof, np.random.default_rng(5), keep_rectangle=True)
     assert (kept.label[~kept.valid] == L.OUTSIDE_FOV).all()
+    far = mipi(make_frame(prof, 12.0), prof, np.random.default_rng(5))  # the loader zeroes GT > 10 m
+    assert not far.valid.any() and (far.label == L.OUT_OF_RANGE).mean() > 0.5
 
 
 # ---------------------------------------------------------------- dvsr
@@ -199,15 +271,46 @@ def test_dvsr_weight_picks_surface():
     assert abs(dark_near.depth[0, 3] - 2.0) < 0.004  # 60 px · (10/255)/1 < 20 px · 1/4
     black = dvsr(make_frame(prof, 1.0, rgb=0), prof, np.random.default_rng(0))
     assert not black.valid.any() and (black.label == L.LOW_SIGNAL).all()
+
+
+def test_dvsr_normalises_by_10m_and_clips():
+    prof = dtofsim.load_profile("vl53l5cx")  # range.max_m 4 m: DVSR ignores the sensor's range
     far = dvsr(make_frame(prof, 4.5), prof, np.random.default_rng(0))
-    assert (far.label == L.OUT_OF_RANGE).all()
+    assert far.valid.all()
+    np.testing.assert_allclose(far.depth, round(0.45 * 1023) / 1023 * 10.0, rtol=1e-6)
+    beyond = dvsr(make_frame(prof, 14.0), prof, np.random.default_rng(0))
+    assert beyond.valid.all()  # clipped into the last bin, not dropped
+    np.testing.assert_allclose(beyond.depth, 10.0)
+
+
+def test_dvsr_bins_round_d_times_1023():
+    prof = dtofsim.load_profile("vl53l5cx")
+    m = dvsr(make_frame(prof, 1.0049), prof, np.random.default_rng(0))
+    np.testing.assert_allclose(m.depth, 103 / 1023 * 10.0, rtol=1e-6)  # round(102.8) = 103, not floor
+
+
+def test_dvsr_eps_in_normalised_units():
+    """weight = albedo / (1e-3 + d̂²) with d̂ = d / 10 m: a quarter of a block at 0.1 m (1/1.1e-3)
+    loses against three quarters at 0.3 m (1/1.9e-3); with ε in m² the near quarter would win."""
+    prof = dtofsim.load_profile("vl53l5cx")
+    depth = np.where((np.arange(480) % 4 == 0)[:, None], 0.1, 0.3) * np.ones((1, 640))
+    m = dvsr(make_frame(prof, depth), prof, np.random.default_rng(0))
+    np.testing.assert_allclose(m.depth, round(0.03 * 1023) / 1023 * 10.0, rtol=1e-6)
 
 
 def test_dvsr_blocks_at_640x480():
     prof = dtofsim.load_profile("l515-30x40")
     m = dtofsim.simulate(make_frame(prof, 3.0), prof, preset="dvsr")
     np.testing.assert_allclose(m.uv[0, 0], (7.5, 7.5))  # 16×16 px blocks
-    np.testing.assert_allclose(m.depth, 3.0, atol=9.0 / 1024)
+    np.testing.assert_allclose(m.depth, 3.0, atol=10.0 / 1023)
+    # blocks start at the top-left corner (`dtof_hist`), the remainder rows/columns are unused
+    h, w = 484, 645
+    depth = np.full((h, w), 2.0, np.float32)
+    depth[480:] = 5.0
+    frame = dtofsim.Frame(np.full((h, w, 3), 128, np.uint8), depth, intrinsics_matrix(500.0, 500.0, 322.0, 241.5))
+    m = dvsr(frame, dtofsim.load_profile("vl53l5cx"), np.random.default_rng(0))
+    np.testing.assert_allclose(m.uv[0, 0], (39.5, 29.5))
+    np.testing.assert_allclose(m.depth, round(0.2 * 1023) / 1023 * 10.0, rtol=1e-6)  # rows ≥ 480 unused
 
 
 # ---------------------------------------------------------------- depthor
@@ -284,3 +387,60 @@ def test_depthor_phone_cut_dark_and_materials():
     assert err.min() >= 1.0 and err.max() <= 4.0
     with pytest.raises(ValueError, match="mode"):
         depthor(make_frame(prof, 2.0), prof, np.random.default_rng(0), mode="16x16")
+
+
+def test_hypersim_preprocess_halves_far_scenes_and_clamps():
+    from dtofsim.sim.baselines.depthor import hypersim_preprocess
+
+    far = np.where(np.arange(100)[None, :] < 70, 8.0, 2.0) * np.ones((10, 1))  # 70 % beyond 6 m
+    out, halved = hypersim_preprocess(far)
+    assert halved
+    np.testing.assert_allclose(np.unique(out), [1.0, 4.0])
+    half = np.where(np.arange(100)[None, :] < 60, 8.0, 2.0) * np.ones((10, 1))  # exactly 60 %: kept
+    out, halved = hypersim_preprocess(half)
+    assert not halved and out.max() == pytest.approx(8.0)
+    raw = np.array([[0.0, 12.0, np.nan, np.inf, 5.0]])
+    out, halved = hypersim_preprocess(raw)
+    assert not halved
+    np.testing.assert_allclose(out, [[1e-3, 10.0, 10.0, 10.0, 5.0]], rtol=1e-6)
+
+
+def test_depthor_preprocessing_reaches_the_stored_ground_truth(tmp_path):
+    from dtofsim.generate.job import GenerateSpec, run_generate
+    from dtofsim.generate.sources import synthetic_frame
+    from dtofsim.shards.reader import read_frame
+    from dtofsim.sim.baselines.depthor import hypersim_preprocess
+    from dtofsim.sim.baselines.prep import prepare_frame
+
+    f = make_frame("vl53l5cx", 8.0)
+    np.testing.assert_allclose(prepare_frame("depthor", f).depth, 4.0)
+    assert prepare_frame("deltar", f) is f and prepare_frame("depthor++", f) is f
+    spec = GenerateSpec(sensor="phone-40x30", source="synthetic", frames=2, seed=0, shard_size=2,
+                        resolution=(64, 48), preset="depthor", keep_histogram=False)
+    run_generate(spec, tmp_path, progress=False)
+    import h5py
+
+    from dtofsim.generate.sources import source_seed
+
+    with h5py.File(tmp_path / "shard-00000.h5", "r") as h:
+        for i in range(2):
+            rec = read_frame(h, i)
+            want, _ = hypersim_preprocess(synthetic_frame(source_seed(0, i), 64, 48, index=i).depth)
+            np.testing.assert_array_equal(rec["depth"], want)
+
+
+def test_depthor_window_drop_needs_dark_diffuse():
+    prof = dtofsim.load_profile("phone-40x30")
+    h, w = prof.camera.height, prof.camera.width
+    mat = np.full((h, w), MATERIALS["transparent"], np.uint8)
+    shares = {}
+    for name, albedo in (("dark", 0.01), ("stand-in", 0.04), ("textured", 0.5)):
+        frame = dtofsim.Frame(np.full((h, w, 3), 90, np.uint8), np.full((h, w), 2.0, np.float32),
+                              make_frame(prof, 2.0).intrinsics, albedo=np.full((h, w), albedo, np.float32),
+                              material=mat)
+        m = depthor(frame, prof, np.random.default_rng(0))
+        seen = m.label != L.OUTSIDE_FOV
+        shares[name] = (m.label[seen] == L.REGION_ABSENCE).mean()
+    assert shares["dark"] == pytest.approx(0.95, abs=0.03)
+    assert shares["stand-in"] == pytest.approx(0.95, abs=0.03)  # glass: the renderer's 0.04 is no diffuse lobe
+    assert shares["textured"] < 0.01  # a window with a diffuse texture is kept

@@ -152,6 +152,7 @@ def shard_attrs(spec: GenerateSpec, profile: Any, index: int, command: str) -> d
 def write_shard(spec: GenerateSpec, out_dir: str | Path, index: int, command: str = "",
                 on_frame: Callable[[int], None] | None = None) -> ShardRecord:
     """Render, simulate and write shard `index`; returns its manifest record."""
+    from ..sim.baselines.prep import prepare_frame
     from ..sim.simulate import simulate
 
     profile, source = _context(spec)
@@ -160,6 +161,7 @@ def write_shard(spec: GenerateSpec, out_dir: str | Path, index: int, command: st
     with ShardWriter(Path(out_dir) / shard_name(index), end - first, attrs, spec.compression) as writer:
         for i in range(first, end):
             frame, frame_seed = source.frame(i)
+            frame = prepare_frame(spec.preset, frame)  # a baseline's own GT pre-processing, if any
             m = simulate(frame, profile, seed=spec.seed, sample_id=i, preset=spec.preset,
                          components=spec.components, keep_histogram=spec.keep_histogram)
             writer.add(frame_record(frame, m, frame_index=i, frame_seed=frame_seed))

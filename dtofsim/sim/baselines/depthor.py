@@ -1,6 +1,16 @@
 """DEPTHOR's dToF simulation (Xiang et al., "DEPTHOR: Depth Enhancement from a Practical
 Light-Weight dToF Sensor and RGB Image", ICCV 2025, §3.1 / supplementary; docs/BASELINES.md §5),
-re-implemented from the paper's description.
+re-implemented after the authors' public code (the DEPTHOR repository's Hypersim loader, `dataloader/hypersim.py`:
+`DataLoadPreprocess.__getitem__` for the pre-processing and `compute_fake_depth` for the material
+errors; `utils/dataloader.py`: `get_sparse_depth_zju` (8x8) and `get_sparse_depth_real` (phone),
+`get_rotate_translate` for the misalignment). Our own code; none of theirs is copied.
+
+Hypersim pre-processing (`hypersim_preprocess`, applied to the *frame* by `prepare_frame`, so the
+stored ground truth and the simulated zones agree): planar depth; when more than 60 % of the
+pixels lie beyond 6 m the whole depth map is halved; then it is clamped to [1e-3, 10] m, missing
+(NaN / inf) depth reading 10 m. The metrics ignore GT ≤ 1e-3 m and ≥ 10 m, so the clamp adds no
+scored pixels. `dtofsim generate` and online re-simulation apply it for the `depthor` preset;
+calling `simulate(..., preset="depthor")` directly on a raw frame does not.
 
 One GT pixel per zone, read through a globally misaligned camera model, then edited by material
 errors and random anomalies. Two modes, chosen by the zone count (rows·cols ≤ 256 → "8x8"):
@@ -12,10 +22,16 @@ errors and random anomalies. Two modes, chosen by the zone count (rows·cols ≤
   points deeper than a depth quantile q ~ U(0.2, 0.4) shifted by 0–2 zone pitches; 80 % of dark
   points (HSV V < 40/255) dropped; ~5 % dropped; 3 % gross errors d·U(0.5, 1.5) + U(0, 1).
 
-Material errors (both modes, where `frame.material` exists): windows (`transparent`) dropped with
-p 0.95; dark-diffuse surfaces that look bright in the RGB (material `dark`, V ≥ 0.5: the
-brightness is specular) → d·U(0.5, 1.5) + U(0, 1) with p 0.95. DEPTHOR also excludes floors, for
-which dtofsim has no class. Pixel constants are quoted at 640×480 and scale with the image height.
+Material errors (both modes, where `frame.material` exists; `compute_fake_depth`). "Dark
+diffuse" is a diffuse reflectance below 10/255 (`diffuse < 10` on the 8-bit gray diffuse image):
+`frame.albedo`, where the renderer's stand-in albedo of mirror and glass pixels (no diffuse lobe,
+`renderers.aovs.SPECULAR_ALBEDO`) reads 0; without an albedo buffer, dtofsim's `dark` class
+and mirror / glass.
+Windows (`transparent`) that are dark diffuse are dropped with p 0.95 (a window with a diffuse
+texture is kept); dark-diffuse pixels that look bright (HSV V > 110/255), other than windows and
+mirrors, → d·U(0.5, 1.5) + u with p 0.95, one u ~ U(0, 1) per frame (`np.random.rand(1)`).
+DEPTHOR also excludes floors, for which dtofsim has no class. Pixel constants are quoted at
+640×480 and scale with the image height.
 
 Misalignment and the background shift move where the value is *read* (q); the point is reported
 at its nominal pixel p. A point is labelled CALIBRATION_SHIFT when the value read at q differs from
@@ -33,6 +49,7 @@ from ...measurement import Measurement
 from ...profile import SensorProfile
 from . import register
 from .common import block_centres, build_measurement, hsv_value, ref_scale, sample_nearest
+from .prep import register_prep
 
 __all__ = ["MODES", "depthor"]
 
@@ -40,9 +57,48 @@ MODES = ("8x8", "phone")
 MAX_ZONES_8X8 = 256
 MISALIGN = {"8x8": (1.8, 24.0), "phone": (0.9, 12.0)}  # (rotation deg, shift px at 640×480)
 P_MATERIAL = 0.95
-BRIGHT_V = 0.5
+BRIGHT_V = 110.0 / 255.0  # `gray > 110` on the 8-bit HSV value
+DARK_DIFFUSE = 10.0 / 255.0  # `diffuse < 10` on the 8-bit gray diffuse reflectance
+HALVE_BEYOND_M, HALVE_SHARE = 6.0, 0.6
+DEPTH_RANGE_M = (1e-3, 10.0)  # the loader's min_depth, max_depth
 DARK_V = 40.0 / 255.0
 SHIFT_TOL_M, SHIFT_TOL_REL = 0.05, 0.05
+
+
+def hypersim_preprocess(depth_m: np.ndarray) -> tuple[np.ndarray, bool]:
+    """DEPTHOR's Hypersim depth pre-processing of planar depth: (depth, halved) (module doc)."""
+    d = np.asarray(depth_m, np.float32)
+    halved = bool(np.count_nonzero(d > HALVE_BEYOND_M) > HALVE_SHARE * d.size)  # NaN counts as near
+    if halved:
+        d = (d / 2).astype(np.float32)
+    lo, hi = DEPTH_RANGE_M
+    d = np.clip(np.where(np.isfinite(d), d, hi), lo, hi).astype(np.float32)
+    return d, halved
+
+
+@register_prep("depthor")
+def prepare_hypersim_frame(frame: Frame) -> Frame:
+    """The frame with `hypersim_preprocess`ed depth (RGB and everything else unchanged)."""
+    import dataclasses
+
+    depth, _ = hypersim_preprocess(frame.depth)
+    return dataclasses.replace(frame, depth=depth)
+
+
+def diffuse_reflectance(frame: Frame) -> np.ndarray | None:
+    """(H, W) diffuse reflectance for DEPTHOR's dark-diffuse test, None without an albedo buffer."""
+    if frame.albedo is None:
+        return None
+    alb = np.asarray(frame.albedo, np.float32)
+    if frame.material is None:
+        return alb
+    import importlib
+
+    aovs = importlib.import_module("dtofsim.renderers.aovs")  # numpy only; Mitsuba is not imported
+    out = alb.copy()
+    for code, value in aovs.SPECULAR_ALBEDO.items():  # mirror / glass: no diffuse lobe
+        out[(frame.material == code) & np.isclose(alb, value, atol=1e-6)] = 0.0
+    return out
 
 
 def _rotate(uv: np.ndarray, centre: np.ndarray, deg: float) -> np.ndarray:
@@ -123,9 +179,16 @@ def depthor(frame: Frame, profile: SensorProfile, rng: np.random.Generator, *,
     v_q, _ = sample_nearest(hsv_value(frame.rgb), q)
     if frame.material is not None:
         mat, _ = sample_nearest(frame.material, q)
-        drop((mat == MATERIALS["transparent"]) & (rng.random(n) < P_MATERIAL), L.REGION_ABSENCE)
-        shiny = (mat == MATERIALS["dark"]) & (v_q >= BRIGHT_V)
-        corrupt(shiny & (rng.random(n) < P_MATERIAL), gross(), L.REGION_ERROR)
+        diffuse = diffuse_reflectance(frame)
+        if diffuse is None:  # no albedo buffer: dark class, or mirror / glass (no diffuse lobe)
+            dark = np.isin(mat, [MATERIALS["dark"], MATERIALS["mirror"], MATERIALS["transparent"]])
+        else:
+            dark = sample_nearest(diffuse, q)[0] < DARK_DIFFUSE
+        window = mat == MATERIALS["transparent"]
+        drop(window & dark & (rng.random(n) < P_MATERIAL), L.REGION_ABSENCE)
+        shiny = dark & (v_q > BRIGHT_V) & ~window & (mat != MATERIALS["mirror"])
+        value = d * rng.uniform(0.5, 1.5, n) + rng.uniform(0.0, 1.0)  # one offset per frame
+        corrupt(shiny & (rng.random(n) < P_MATERIAL), value, L.REGION_ERROR)
     if mode == "8x8":
         bh, bw = rng.integers(2, 7, 2)
         i0 = rng.integers(0, max(rows - bh, 0) + 1)
