@@ -16,6 +16,8 @@ OUT_OF_RANGE = 2  # return beyond the maximum range (or nearer than the minimum)
 LOW_SIGNAL = 3  # no histogram peak above the detection threshold
 REGION_ABSENCE = 4  # `sr`: irregular region whose returns are lost (dark, glass, absorber)
 RANDOM_BLANK = 5  # `ra`: randomly blanked point
+SIGMA_TOO_HIGH = 6  # firmware: σ above the device's limit (ST VL53L5CX status 3)
+INCONSISTENT = 7  # firmware: no target at the previous range (ST VL53L5CX status 10)
 # Wrong values (valid == True)
 REGION_ERROR = 16  # `sr`: irregular region with a wrong value
 CALIBRATION_SHIFT = 17  # `ce`: background point displaced by a calibration error
@@ -31,6 +33,8 @@ LABELS: dict[int, str] = {
     LOW_SIGNAL: "missing: signal below detection threshold",
     REGION_ABSENCE: "missing: specific-region absence",
     RANDOM_BLANK: "missing: random blank",
+    SIGMA_TOO_HIGH: "missing: rejected by the firmware, sigma too high",
+    INCONSISTENT: "missing: rejected by the firmware, no target in the previous frame",
     REGION_ERROR: "wrong: specific-region error",
     CALIBRATION_SHIFT: "wrong: calibration shift",
     RANDOM_NOISE: "wrong: random noise",
@@ -40,7 +44,8 @@ LABELS: dict[int, str] = {
 }
 """Code → meaning for every label a `Measurement` can carry."""
 
-MISSING_CODES = frozenset({OUTSIDE_FOV, OUT_OF_RANGE, LOW_SIGNAL, REGION_ABSENCE, RANDOM_BLANK})
+MISSING_CODES = frozenset({OUTSIDE_FOV, OUT_OF_RANGE, LOW_SIGNAL, REGION_ABSENCE, RANDOM_BLANK, SIGMA_TOO_HIGH,
+                           INCONSISTENT})
 WRONG_CODES = frozenset({REGION_ERROR, CALIBRATION_SHIFT, RANDOM_NOISE, MULTIPATH, TRANSPARENT, MIXED_EDGE})
 
 

@@ -33,6 +33,7 @@ class Peaks:
     signal: np.ndarray
     sigma_m: np.ndarray
     ambient: np.ndarray
+    snr: np.ndarray | None = None  # (Z, K) detection SNR of each return, NaN where none
 
     @property
     def found(self) -> np.ndarray:
@@ -109,13 +110,13 @@ def detect_peaks(counts: np.ndarray, profile: SensorProfile) -> Peaks:
     rng_m = np.where(ok, rng_m, np.nan)
     sig = np.where(ok, sig, np.nan)
     sigma = np.where(ok, sigma, np.nan)
+    snr = np.where(ok, snr_top, np.nan)
     if ph.target_order == "strongest":
         order = np.argsort(~ok, axis=1, kind="stable")  # keep strength order, suppressed last
-        rng_m, sig, sigma = (np.take_along_axis(a, order, axis=1) for a in (rng_m, sig, sigma))
     else:
         order = np.argsort(np.where(ok, rng_m, np.inf), axis=1, kind="stable")
-        rng_m, sig, sigma = (np.take_along_axis(a, order, axis=1) for a in (rng_m, sig, sigma))
+    rng_m, sig, sigma, snr = (np.take_along_axis(a, order, axis=1) for a in (rng_m, sig, sigma, snr))
     if kk < k:
         pad = np.full((z, k - kk), np.nan)
-        rng_m, sig, sigma = (np.concatenate([a, pad], axis=1) for a in (rng_m, sig, sigma))
-    return Peaks(rng_m, sig, sigma, floor)
+        rng_m, sig, sigma, snr = (np.concatenate([a, pad], axis=1) for a in (rng_m, sig, sigma, snr))
+    return Peaks(rng_m, sig, sigma, floor, snr)

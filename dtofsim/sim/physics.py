@@ -17,8 +17,11 @@ from .. import labels as L
 from ..frame import Frame
 from ..materials import MATERIALS
 from ..profile import SensorProfile
+from .firmware import apply_validity
 from .geometry import ZoneRays, lookup_depth, normals_from_depth
 from .histogram import ambient_per_bin, clean_histogram, poisson_counts, splat_returns
+from .noise import active as noise_active
+from .noise import centroid_range_m, random_sigma_m, range_shift_m, shift_returns
 from .peaks import detect_peaks
 from .state import ZoneState
 
@@ -96,21 +99,37 @@ def _empty_state(samples: ZoneSamples, profile: SensorProfile) -> ZoneState:
 
 
 def histogram_returns(samples: ZoneSamples, profile: SensorProfile, rng: np.random.Generator,
-                      keep_histogram: bool = True) -> ZoneState:
-    """Sub-ray returns → (Z, B) expected histogram → Poisson counts → peaks → ZoneState."""
+                      keep_histogram: bool = True, noise_rng: np.random.Generator | None = None) -> ZoneState:
+    """Sub-ray returns → (Z, B) expected histogram → Poisson counts → peaks → ZoneState.
+
+    `noise_rng` draws the range noise and firmware re-tests (`dtofsim.sim.noise`,
+    `dtofsim.sim.firmware`); its own stream, so switching them never changes the photon counts."""
     hs = profile.histogram
     z, s = samples.range_m.shape
     zone = np.repeat(np.arange(z), s)
     returns = splat_returns(zone, samples.range_m.reshape(-1), samples.weight.reshape(-1), z, hs.bins, hs.bin_m)
-    return measure_returns(returns, samples, profile, rng, keep_histogram)
+    return measure_returns(returns, samples, profile, rng, keep_histogram, noise_rng)
 
 
 def measure_returns(returns: np.ndarray, samples: ZoneSamples, profile: SensorProfile,
-                    rng: np.random.Generator, keep_histogram: bool = True) -> ZoneState:
-    """Shared tail of both physics paths: `returns` is (Z, B) relative return energy per bin."""
+                    rng: np.random.Generator, keep_histogram: bool = True,
+                    noise_rng: np.random.Generator | None = None) -> ZoneState:
+    """Shared tail of both physics paths: `returns` is (Z, B) relative return energy per bin.
+
+    Range noise (`[noise]`) shifts each zone's time axis before counting, so the peak, the
+    reported range and the histogram agree; the firmware's validity rules (`[firmware]`) run
+    after peak detection and labelling."""
     fin = np.isfinite(samples.reflectance)
     n_fin = fin.sum(axis=1)
     mean_refl = np.where(n_fin > 0, np.where(fin, samples.reflectance, 0.0).sum(axis=1) / np.maximum(n_fin, 1), 0.5)
+    nrng = rng if noise_rng is None else noise_rng
+    extra_sigma = None
+    if noise_active(profile):
+        hs = profile.histogram
+        r_c = centroid_range_m(returns, hs.bin_m)
+        shift = np.where(np.isfinite(r_c), range_shift_m(profile, r_c, mean_refl, nrng), 0.0)
+        returns = shift_returns(returns, shift, hs.bin_m)
+        extra_sigma = random_sigma_m(profile.noise, r_c)
     expected = clean_histogram(returns, profile)
     amb = ambient_per_bin(mean_refl, profile)
     counts = poisson_counts(expected, amb, rng, profile.photons.gaussian_above)
@@ -121,10 +140,17 @@ def measure_returns(returns: np.ndarray, samples: ZoneSamples, profile: SensorPr
     found = peaks.found
     st.range_m = peaks.range_m[:, 0].copy()
     st.sigma_m = peaks.sigma_m[:, 0].copy()
+    if extra_sigma is not None:  # the reported σ: shot noise and the random range noise
+        st.sigma_m = np.sqrt(st.sigma_m**2 + extra_sigma**2)
     st.signal = peaks.signal[:, 0].copy()
     st.valid = found.copy()
     st.histogram = counts.astype(np.float32) if keep_histogram else None
     _label_physics(st, profile)
+    prev_found = None
+    if profile.firmware.enabled and profile.firmware.consecutive:
+        # The previous frame: an independent count of the same expected histogram.
+        prev_found = detect_peaks(poisson_counts(expected, amb, nrng, profile.photons.gaussian_above), profile).found
+    apply_validity(st, profile, prev_found)
     return st
 
 
@@ -143,7 +169,7 @@ def _label_physics(st: ZoneState, profile: SensorProfile) -> None:
     st.targets_m = np.where((st.targets_m > rl.max_m) | (st.targets_m < rl.min_m), np.nan, st.targets_m)
     # A reported range far from every surface its sub-rays saw is a wrong value: multipath off
     # a mirror, the background through glass, or a spurious (ambient) / mixed peak.
-    tol = np.maximum(3.0 * np.nan_to_num(st.sigma_m, nan=0.0), max(profile.histogram.pulse_sigma_m, profile.histogram.bin_m))
+    tol = np.maximum(3.0 * np.nan_to_num(st.sigma_m, nan=0.0), profile.histogram.bin_m)
     with np.errstate(invalid="ignore"):
         gap = np.where(fin, np.abs(st.sample_range_m - st.range_m[:, None]), np.inf).min(axis=1)
     off = st.valid & ~(gap <= tol)
@@ -170,7 +196,8 @@ def ideal_returns(samples: ZoneSamples, profile: SensorProfile) -> ZoneState:
 
 
 def measure_from_transients(transients: np.ndarray, samples: ZoneSamples, profile: SensorProfile,
-                            rng: np.random.Generator, keep_histogram: bool = True) -> ZoneState:
+                            rng: np.random.Generator, keep_histogram: bool = True,
+                            noise_rng: np.random.Generator | None = None) -> ZoneState:
     """Transient path: `transients` (rows, cols, bins) relative return energy per sensor bin,
     rendered with multipath (mitransient; `dtofsim.renderers.transient.zone_transients`)."""
     t = np.asarray(transients, np.float64)
@@ -179,4 +206,4 @@ def measure_from_transients(transients: np.ndarray, samples: ZoneSamples, profil
         raise ValueError(f"transients: expected shape {want} (rows, cols, bins), got {t.shape}")
     if not np.isfinite(t).all() or (t < 0).any():
         raise ValueError("transients: values must be finite and non-negative")
-    return measure_returns(t.reshape(-1, want[2]), samples, profile, rng, keep_histogram)
+    return measure_returns(t.reshape(-1, want[2]), samples, profile, rng, keep_histogram, noise_rng)

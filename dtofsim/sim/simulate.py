@@ -21,14 +21,16 @@ from ..measurement import Measurement
 from ..profile import SensorProfile, load_profile
 from .baselines import BASELINES
 from .components.base import Stage, build_component
+from .firmware import describe_firmware, to_reported
 from .geometry import ZoneRays, project, rotation_matrix, zone_rays
+from .noise import describe_noise
 from .physics import histogram_returns, ideal_returns, measure_from_transients, sample_zones
 from .presets import PRESETS, Preset, resolve
 from .state import SimContext, ZoneState
 
 __all__ = ["PRESETS", "Preset", "describe", "resolve", "simulate"]
 
-STREAMS = {"physics": 0, "od": 1, "sr": 2, "ce": 3, "ra": 4, "baseline": 5}
+STREAMS = {"physics": 0, "od": 1, "sr": 2, "ce": 3, "ra": 4, "baseline": 5, "noise": 6}
 """Stage → child index of the sample's SeedSequence. Fixed numbers, not registry positions: a
 stage's draws must not change when another component is added."""
 
@@ -64,6 +66,8 @@ def _plan(profile: SensorProfile, preset: str, components: frozenset[str] | None
     stages = tuple(sorted(built, key=lambda c: (c.stage, c.order)))  # the order they run in
     parts = [f"profile={profile.name} (sha256 {profile.sha256[:12]})", f"preset={preset}", f"base={p.base}"]
     parts.append("components=[" + ", ".join(repr(c) for c in built) + "]")
+    if not p.is_baseline:  # the physics' realism terms (profile sections [noise], [firmware])
+        parts.append(f"terms=[{describe_noise(profile)}, {describe_firmware(profile)}]")
     return p, stages, "; ".join(parts)
 
 
@@ -117,9 +121,9 @@ def simulate(frame: Frame, profile: SensorProfile | str, seed: int = 0, preset: 
         state = ideal_returns(samples, prof)
     elif transients is not None:
         ctx.physics_multipath = True
-        state = measure_from_transients(transients, samples, prof, rngs["physics"], keep_histogram)
+        state = measure_from_transients(transients, samples, prof, rngs["physics"], keep_histogram, rngs["noise"])
     else:
-        state = histogram_returns(samples, prof, rngs["physics"], keep_histogram)
+        state = histogram_returns(samples, prof, rngs["physics"], keep_histogram, rngs["noise"])
     proj_rot, proj_t = rotation, translation
     for c in stages:
         pert = c.perturb_extrinsics(ctx, rngs[c.name])
@@ -132,6 +136,7 @@ def simulate(frame: Frame, profile: SensorProfile | str, seed: int = 0, preset: 
     for c in stages:
         if c.stage is Stage.PROJECTED:
             c.apply(state, ctx, rngs[c.name])
+    to_reported(state, ctx)
     return _to_measurement(state, prof, frame, config)
 
 
@@ -161,6 +166,10 @@ def _to_measurement(state: ZoneState, prof: SensorProfile, frame: Frame, config:
     f32 = np.float32
     valid = state.valid & np.isfinite(state.range_m)
     assert state.depth_m is not None and state.uv is not None
+    # What a zone stores is what the sensor reports: the primary target is the reported range,
+    # a missing zone has no target at all.
+    targets = np.where(valid[:, None], state.targets_m, np.nan)
+    targets[:, 0] = np.where(valid, state.range_m, np.nan)
     hist = None if state.histogram is None else state.histogram.reshape(r, c, -1).astype(f32)
     return Measurement(
         depth=np.where(valid, state.depth_m, np.nan).astype(f32).reshape(r, c),
@@ -171,7 +180,7 @@ def _to_measurement(state: ZoneState, prof: SensorProfile, frame: Frame, config:
         sigma=np.where(valid, state.sigma_m, np.nan).astype(f32).reshape(r, c),
         signal=np.nan_to_num(state.signal, nan=0.0).astype(f32).reshape(r, c),
         ambient=state.ambient.astype(f32).reshape(r, c),
-        targets=state.targets_m.astype(f32).reshape(r, c, -1),
+        targets=targets.astype(f32).reshape(r, c, -1),
         image_shape=frame.shape,
         histogram=hist,
         config=config,

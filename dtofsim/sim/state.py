@@ -65,17 +65,22 @@ class ZoneState:
         return int(self.range_m.shape[0])
 
     def invalidate(self, mask: np.ndarray, label: int) -> None:
-        """Drop the returns under `mask` and record why."""
+        """Drop the returns under `mask` and record why: no range, σ, signal or target remains
+        (a lost zone must not carry the truth the sensor never reported)."""
         self.valid = self.valid & ~mask
         self.label = np.where(mask, np.uint8(label), self.label).astype(np.uint8)
         for name in ("range_m", "sigma_m", "signal"):
             setattr(self, name, np.where(mask, np.nan, getattr(self, name)))
+        self.targets_m = np.where(np.asarray(mask)[:, None], np.nan, self.targets_m)
         if self.depth_m is not None:
             self.depth_m = np.where(mask, np.nan, self.depth_m)
 
     def set_range(self, mask: np.ndarray, range_m: np.ndarray, label: int) -> None:
-        """Replace the primary range under `mask` with a wrong value and record why."""
+        """Replace the primary range under `mask` with a wrong value and record why; the primary
+        target becomes that value (σ and signal stay those of the return that was measured)."""
         self.range_m = np.where(mask, range_m, self.range_m)
+        self.targets_m = self.targets_m.copy()
+        self.targets_m[:, 0] = np.where(mask, self.range_m, self.targets_m[:, 0])
         self.label = np.where(mask, np.uint8(label), self.label).astype(np.uint8)
 
     def material_fraction(self, code: int) -> np.ndarray:

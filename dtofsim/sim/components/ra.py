@@ -10,6 +10,7 @@ import numpy as np
 
 from ... import labels as L
 from ...fields import spec
+from ..firmware import redraw_histograms
 from .base import Component, register
 
 if TYPE_CHECKING:
@@ -37,4 +38,5 @@ class RandomAnomalies(Component):
         noise = state.valid & (u < p.noise_fraction)
         blank = state.valid & (u >= p.noise_fraction) & (u < p.noise_fraction + p.blank_fraction)
         state.set_range(noise, noisy_value, L.RANDOM_NOISE)
-        state.invalidate(blank, L.RANDOM_BLANK)
+        state.invalidate(blank, L.RANDOM_BLANK)  # a dropped point: the histogram keeps its peak
+        redraw_histograms(state, noise, ctx.profile, rng)

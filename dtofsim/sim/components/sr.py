@@ -14,6 +14,7 @@ import numpy as np
 from ... import labels as L
 from ...fields import check_ordered_pairs, spec
 from ...materials import MATERIALS
+from ..firmware import redraw_histograms
 from .base import Component, register
 
 if TYPE_CHECKING:
@@ -69,6 +70,8 @@ class SpecificRegions(Component):
         z = state.n_zones
         # Material-driven regions (skipped on the transient path, where they arise physically).
         u_mat = rng.random(z)
+        lost = np.zeros(z, bool)  # zones whose light never came back: no peak in the histogram
+        changed = np.zeros(z, bool)  # zones given a wrong value: its peak in the histogram
         # The reflected scene is coherent: one extra path length per frame, varying a little
         # from zone to zone (a virtual image behind the mirror), not independent noise.
         extra = rng.uniform(*p.mirror_extra_m) * (1.0 + 0.05 * rng.standard_normal(z))
@@ -76,13 +79,15 @@ class SpecificRegions(Component):
             free = state.valid & (state.label == L.ACCURATE)
             frac = p.min_material_fraction
             mirror = free & (state.material_fraction(MATERIALS["mirror"]) >= frac)
-            state.set_range(mirror, np.minimum(state.range_m + extra, rl.max_m), L.MULTIPATH)
+            lost |= _set_or_drop(state, mirror, state.range_m + extra, L.MULTIPATH, rl.min_m, rl.max_m)
             glass = free & ~mirror & (state.material_fraction(MATERIALS["transparent"]) >= frac)
             state.invalidate(glass & (u_mat < p.p_transparent_loss), L.REGION_ABSENCE)
             behind = glass & (u_mat >= p.p_transparent_loss)
-            state.set_range(behind, np.minimum(state.range_m + extra, rl.max_m), L.TRANSPARENT)
+            lost |= _set_or_drop(state, behind, state.range_m + extra, L.TRANSPARENT, rl.min_m, rl.max_m)
             dark = free & ~mirror & ~glass & (state.material_fraction(MATERIALS["dark"]) >= frac)
             state.invalidate(dark & (u_mat < p.p_dark_loss), L.REGION_ABSENCE)
+            lost |= (glass & (u_mat < p.p_transparent_loss)) | (dark & (u_mat < p.p_dark_loss))
+            changed |= mirror | behind
         # Random irregular regions.
         n = int(rng.integers(0, p.max_regions + 1))
         short = min(rows, cols)
@@ -97,6 +102,19 @@ class SpecificRegions(Component):
             mask = irregular_mask(rows, cols, centre, max(radius, 0.5), harm, phase) & state.valid
             if absent:
                 state.invalidate(mask, L.REGION_ABSENCE)
+                lost |= mask
             else:
-                wrong = np.clip(state.range_m * scale + offset, rl.min_m, rl.max_m)
-                state.set_range(mask, wrong, L.REGION_ERROR)
+                lost |= _set_or_drop(state, mask, state.range_m * scale + offset, L.REGION_ERROR, rl.min_m, rl.max_m)
+                changed |= mask
+        redraw_histograms(state, lost | (changed & state.valid), ctx.profile, rng)
+
+
+def _set_or_drop(state: ZoneState, mask: np.ndarray, wrong_m: np.ndarray, label: int, lo_m: float,
+                 hi_m: float) -> np.ndarray:
+    """Give `mask` zones the wrong value `wrong_m`; one outside [lo_m, hi_m] is not reported
+    (beyond the reception window), never clipped onto the limit. Returns the zones dropped."""
+    inside = (wrong_m >= lo_m) & (wrong_m <= hi_m)
+    state.set_range(mask & inside, wrong_m, label)
+    out = mask & ~inside
+    state.invalidate(out, L.OUT_OF_RANGE)
+    return out

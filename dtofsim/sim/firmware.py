@@ -1,0 +1,85 @@
+"""What the device itself decides and reports (`[firmware]` and `range.reports` of the profile).
+
+- Validity rules: the firmware rejects returns that its detection test passed but that are too
+  noisy (ST VL53L5CX status 3, σ above a limit) or inconsistent over time (status 10: a target
+  with none at the previous range; UM2884). They become "missing" with the histogram kept: the
+  light was there, the firmware chose not to report it.
+- Reported values: a zone that the sensor lost stores no target, σ or signal; a zone with a
+  wrong value stores that value as its target, and its histogram carries that value's peak, so
+  nothing downstream (targets, σ, histograms in shards) reads the truth the sensor never had.
+- Convention: `radial` reports the distance along the zone's centre ray; `perpendicular` the
+  distance along the sensor axis (radial·cos of the zone angle), as the VL53L5CX does.
+See docs/PHYSICS.md, "Range noise and firmware validity".
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .. import labels as L
+
+if TYPE_CHECKING:
+    from ..profile import SensorProfile
+    from .state import SimContext, ZoneState
+
+__all__ = ["apply_validity", "describe_firmware", "redraw_histograms", "to_reported"]
+
+
+def describe_firmware(profile: SensorProfile) -> str:
+    """Readable text of the validity rules and convention, for `describe()`."""
+    fw = profile.firmware
+    rules = "off" if not fw.enabled else f"max_sigma_m={fw.max_sigma_m:g}, consecutive={fw.consecutive}"
+    return f"firmware({rules}); reports={profile.range.reports}"
+
+
+def apply_validity(state: ZoneState, profile: SensorProfile, prev_found: np.ndarray | None = None) -> None:
+    """Reject valid primary returns by the firmware's rules (in place; histograms kept).
+
+    `prev_found` (Z,) says whether the previous frame detected a target in each zone (the
+    physics counts an independent histogram of the same expected signal for it); with
+    `consecutive`, a return without one is rejected, so near the detection threshold a return
+    survives with probability ≈ p², as ST's two-frame rule gives.
+    """
+    fw = profile.firmware
+    if not fw.enabled:
+        return
+    noisy = state.valid & (np.nan_to_num(state.sigma_m, nan=np.inf) > fw.max_sigma_m)
+    if noisy.any():
+        state.invalidate(noisy, L.SIGMA_TOO_HIGH)
+    if fw.consecutive and prev_found is not None:
+        lost = state.valid & ~np.asarray(prev_found, bool)
+        if lost.any():
+            state.invalidate(lost, L.INCONSISTENT)
+
+
+def redraw_histograms(state: ZoneState, mask: np.ndarray, profile: SensorProfile, rng: np.random.Generator) -> None:
+    """Re-count the histograms of `mask` zones as the sensor would have recorded them: ambient
+    plus, where the zone is valid, one pulse of its signal at its (possibly wrong) reported
+    range; lost zones get ambient only (the light never came back)."""
+    if state.histogram is None or not np.any(mask):
+        return
+    idx = np.nonzero(mask)[0]
+    hs = profile.histogram
+    b = state.histogram.shape[1]
+    centres = (np.arange(b) + 0.5) * hs.bin_m
+    amb = np.nan_to_num(state.ambient[idx], nan=0.0)[:, None]
+    sig = np.where(state.valid[idx], np.nan_to_num(state.signal[idx], nan=0.0), 0.0)[:, None]
+    r = np.nan_to_num(state.range_m[idx], nan=-1e9)[:, None]
+    sd = max(hs.pulse_sigma_m, 0.5 * hs.bin_m)
+    pulse = np.exp(-0.5 * ((centres[None, :] - r) / sd) ** 2) * (hs.bin_m / (math.sqrt(2 * math.pi) * sd))
+    lam = amb + np.maximum(sig, 0.0) * pulse
+    state.histogram[idx] = rng.poisson(lam).astype(state.histogram.dtype)
+
+
+def to_reported(state: ZoneState, ctx: SimContext) -> None:
+    """Express range, targets and σ in the device's convention (after projection, which needs
+    the radial range along the centre ray)."""
+    if ctx.profile.range.reports != "perpendicular":
+        return
+    cos = np.abs(ctx.rays.centre.reshape(-1, 3)[:, 2])
+    state.range_m = state.range_m * cos
+    state.sigma_m = state.sigma_m * cos
+    state.targets_m = state.targets_m * cos[:, None]
