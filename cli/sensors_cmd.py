@@ -1,4 +1,5 @@
-"""`dtofsim sensors list|show|check`: the shipped profiles and every field's unit and meaning."""
+"""`dtofsim sensors list|show|check|fit`: the shipped profiles, every field's unit and meaning, and
+fitting a profile to real captures."""
 
 from __future__ import annotations
 
@@ -55,3 +56,60 @@ def check(path: str) -> None:
     """Validate a profile file; exit non-zero with the file, field and expectation if malformed."""
     p = _load(path)
     click.echo(f"ok: {p.name} ({p.rows}×{p.cols} zones, {p.range.max_m:g} m)")
+
+
+@sensors.command("fit")
+@click.argument("captures", nargs=-1, required=True, type=click.Path(exists=True))
+@click.option("--base", "base_name", required=True, help="Profile to start from (shipped name or .toml path); its "
+              "geometry, histogram and firmware rules are kept, its photon budget and [noise] are fitted.")
+@click.option("--out", "out_path", required=True, type=click.Path(dir_okay=False),
+              help="Write the fitted profile here (TOML, with a provenance comment); written atomically.")
+@click.option("--format", "fmt", type=click.Choice(["eth-matrix-tof", "zju-l5", "csv"]), default=None,
+              help="Capture format: an ETH Matrix-ToF flight folder, ZJU-L5 .h5 frames, or a plain .csv/.npz "
+              "table (README, 'A new sensor'); guessed from the first capture when omitted.")
+@click.option("--target-reflectance", type=click.FloatRange(0.0, 1.0, min_open=True), default=0.45, show_default=True,
+              help="Reflectance of the target in the captures (ETH wooden panel ≈ 0.45); sets the photon budget.")
+@click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
+              help="Also write a PNG of valid fraction, σ and bias against range, real and simulated.")
+@click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None,
+              help="Also write the fitted values and per-bin statistics (real and simulated) as JSON.")
+@click.option("--min-frames", type=click.IntRange(1), default=5, show_default=True,
+              help="A range bin is fitted only with at least this many real frames (and 20 records).")
+@click.option("--zone-offsets/--no-zone-offsets", default=False, show_default=True,
+              help="Write the spread of per-zone offsets as the fixed noise.zone_offset_m (else it stays in the "
+              "random floor); the offsets themselves go to --json either way.")
+def fit(captures: tuple[str, ...], base_name: str, out_path: str, fmt: str | None, target_reflectance: float,
+        report_path: str | None, json_path: str | None, min_frames: int, zone_offsets: bool) -> None:
+    """Fit a profile to real CAPTURES with a reference range, then compare real and simulated.
+
+    Per 0.5 m bin of reference range: valid fraction, robust σ, bias and the share of valid but
+    wrong returns (reported apart: anomalies, not noise). The fitted profile is simulated at the
+    same ranges and the table printed; --report and --json save the comparison.
+    """
+    import json
+
+    from dtofsim.atomic import atomic_write_text
+    from dtofsim.fit.fit import fit_profile
+    from dtofsim.fit.logs import LogError, read_log
+    from dtofsim.fit.report import comparison_table, write_figure
+
+    base = _load(base_name)
+    try:
+        log = read_log(list(captures), fmt, base.rows, base.cols)
+        res = fit_profile(log, base, target_reflectance=target_reflectance, min_frames=min_frames,
+                          fit_zone_offsets=zone_offsets)
+    except LogError as exc:
+        raise click.ClickException(str(exc)) from None
+    atomic_write_text(out_path, res.toml_text)
+    lag = f"; clock lag {res.lag_ms:.0f} ms" if res.lag_ms is not None else ""
+    click.echo(f"read {log.source}: {log.note}{lag}")
+    click.echo("fitted: " + ", ".join(f"{k} = {v:.4g}" for k, v in res.fitted.items()))
+    click.echo(f"valid-but-wrong returns: {res.wrong_fraction:.3f} of valid (anomalies; they calibrate realism.ra)")
+    click.echo(comparison_table(res.real, res.sim), nl=False)
+    click.echo(f"wrote {out_path}")
+    if report_path:
+        write_figure(res.real, res.sim, report_path, title=f"{base.name} fitted to {log.source}")
+        click.echo(f"wrote {report_path}")
+    if json_path:
+        atomic_write_text(json_path, json.dumps(res.as_dict(), indent=1, default=float) + "\n")
+        click.echo(f"wrote {json_path}")
