@@ -73,6 +73,6 @@ def generate(sensor, source, frames, seed, out_dir, resolution, shard_size, work
         command = _command_line(click.get_current_context())
         man = run_generate(spec, out_dir, workers=workers, engine=engine, address=address, resume=resume,
                            command=command, progress=not quiet)
-    except (ValueError, FileNotFoundError, ResumeError, NotImplementedError) as exc:
+    except (ValueError, OSError, ResumeError, NotImplementedError) as exc:  # OSError: disk full, unwritable --out
         raise click.ClickException(str(exc)) from exc
     click.echo(summary(man))

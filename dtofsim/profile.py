@@ -318,6 +318,26 @@ def list_profiles() -> list[str]:
     return sorted(_shipped())
 
 
+def read_toml_text(path: Path) -> str:
+    """A profile file's text: UTF-8 (a UTF-8 BOM is dropped); anything else is a ProfileError
+    naming the file, never a UnicodeDecodeError (TOML files are UTF-8, toml.io §Spec)."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ProfileError(f"{path}: cannot be read ({exc.strerror})") from None
+    if raw[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        raise ProfileError(f"{path}: is UTF-16 encoded; save the profile as UTF-8 (TOML files are UTF-8)")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ProfileError(f"{path}: not a text file in UTF-8 (byte {exc.start} is 0x{raw[exc.start]:02x}); "
+                           "a sensor profile is a UTF-8 TOML file") from None
+    if "\x00" in text:
+        raise ProfileError(f"{path}: contains NUL bytes (a binary file, or UTF-16 without a byte-order mark); "
+                           "a sensor profile is a UTF-8 TOML file")
+    return text
+
+
 def load_profile(name_or_path: str | Path) -> SensorProfile:
     """Load a shipped profile by name (`"vl53l5cx"`) or any profile by path (`"my.toml"`)."""
     s = str(name_or_path)
@@ -328,7 +348,7 @@ def load_profile(name_or_path: str | Path) -> SensorProfile:
     if path.suffix == ".toml" or path.exists():
         if not path.is_file():
             raise ProfileError(f"{path}: no such profile file")
-        return profile_from_toml_text(path.read_text(encoding="utf-8"), str(path))
+        return profile_from_toml_text(read_toml_text(path), str(path))
     raise ProfileError(f"unknown sensor profile {s!r}: shipped profiles are {', '.join(sorted(shipped))}, or give a .toml path")
 
 

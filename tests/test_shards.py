@@ -18,9 +18,16 @@ from dtofsim.generate.sources import synthetic_frame
 from dtofsim.measurement import Measurement
 from dtofsim.shards.integrity import info, verify
 from dtofsim.shards.manifest import Manifest, file_sha256
-from dtofsim.shards.reader import content_checksum, open_shard, read_frame, to_frame, to_measurement
+from dtofsim.shards.reader import (
+    attrs_dict,
+    content_checksum,
+    open_shard,
+    read_frame,
+    to_frame,
+    to_measurement,
+)
 from dtofsim.shards.schema import DATASETS, REQUIRED_ATTRS, SchemaError
-from dtofsim.shards.writer import ShardWriter, frame_record
+from dtofsim.shards.writer import ShardWriter, attrs_digest, frame_record
 
 W, H, R, C, B = 40, 30, 4, 5, 16
 
@@ -112,6 +119,7 @@ def test_newer_major_version_is_refused_and_minor_accepted(tmp_path):
     write(path)
     with h5py.File(path, "r+") as f:
         f.attrs["schema_version"] = "1.7"
+        f.attrs["attrs_sha256"] = attrs_digest(attrs_dict(f))  # as a 1.7 writer would record it
     open_shard(path).close()
     with h5py.File(path, "r+") as f:
         f.attrs["schema_version"] = "2.0"

@@ -12,6 +12,7 @@ fork do not mix); "ray" runs one task per shard on a Ray cluster (a local one wi
 
 from __future__ import annotations
 
+import errno
 import json
 import multiprocessing as mp
 import os
@@ -25,15 +26,31 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from ..shards.manifest import MANIFEST_NAME, Manifest, ShardRecord, file_sha256, job_id, shard_name
+import numpy as np
+
+from ..diskspace import translate_enospc
+from ..shards.lock import directory_lock
+from ..shards.manifest import (
+    MANIFEST_NAME,
+    MAX_SHARDS,
+    TEMP_GLOB,
+    Manifest,
+    ShardRecord,
+    file_sha256,
+    job_id,
+    shard_name,
+)
 from ..shards.reader import format_components
 from ..shards.schema import DEFAULT_COMPRESSION, SCHEMA_VERSION, compression_kwargs
 from ..shards.writer import ShardWriter, frame_record
+from .plausibility import implausible, warn_once, warned
 from .sources import open_source
 
 __all__ = ["GenerateSpec", "Progress", "ResumeError", "run_generate", "write_shard"]
 
 DEFAULT_SHARD_SIZE = 32
+SEED_LIMIT = 2**63
+"""Root seeds are 0 ≤ seed < 2^63: they are stored as int64-safe attributes and fed to SeedSequence."""
 
 
 class ResumeError(ValueError):
@@ -56,17 +73,31 @@ class GenerateSpec:
     compression: str = DEFAULT_COMPRESSION
     keep_histogram: bool = True
     spp: int | None = None
+    physics: str = "gt"  # "transient": zones from rendered per-zone transients (procedural / scene sources)
+    transient_spp: int = 1024  # samples per zone of the transient render (physics="transient")
 
     def __post_init__(self) -> None:
         for name in ("frames", "shard_size"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"--{name.replace('_', '-')}: expected a positive integer, got {value!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"--seed: expected a non-negative integer, got {self.seed!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < SEED_LIMIT:
+            raise ValueError(f"--seed: expected an integer with 0 ≤ seed < 2^63, got {self.seed!r}")
+        if self.num_shards > MAX_SHARDS:
+            raise ValueError(f"--frames {self.frames} with --shard-size {self.shard_size} makes {self.num_shards:,} "
+                             f"shards; at most {MAX_SHARDS:,} fit one directory (raise --shard-size)")
         if self.resolution is not None and (len(self.resolution) != 2 or min(self.resolution) < 1):
             raise ValueError(f"--resolution: expected WxH with positive sizes, got {self.resolution!r}")
+        if self.spp is not None and (isinstance(self.spp, bool) or not isinstance(self.spp, int) or self.spp < 1):
+            raise ValueError(f"--spp: expected a positive integer, got {self.spp!r}")
         compression_kwargs(self.compression)  # raises on an unknown name
+        if self.physics not in PHYSICS:
+            raise ValueError(f"--physics: expected one of {', '.join(PHYSICS)}, got {self.physics!r}")
+        if self.physics == "transient" and not (self.source == "procedural" or self.source.startswith("scene:")):
+            raise ValueError(f"--physics transient: renders the scene, so --source must be procedural or "
+                             f"scene:PATH, got {self.source!r}")
+        if isinstance(self.transient_spp, bool) or not isinstance(self.transient_spp, int) or self.transient_spp < 1:
+            raise ValueError(f"--transient-spp: expected a positive integer, got {self.transient_spp!r}")
 
     @property
     def num_shards(self) -> int:
@@ -81,6 +112,8 @@ class GenerateSpec:
         from .. import __version__
 
         d = asdict(self)
+        if self.physics == "gt":  # job ids of ground-truth-physics jobs stay what they were
+            del d["physics"], d["transient_spp"]
         d["resolution"] = list(self.resolution) if self.resolution else None
         d["components"] = list(self.components) if self.components is not None else None
         if self.datasets_file is not None:
@@ -163,11 +196,34 @@ def write_shard(spec: GenerateSpec, out_dir: str | Path, index: int, command: st
             frame, frame_seed = source.frame(i)
             frame = prepare_frame(spec.preset, frame)  # a baseline's own GT pre-processing, if any
             m = simulate(frame, profile, seed=spec.seed, sample_id=i, preset=spec.preset,
-                         components=spec.components, keep_histogram=spec.keep_histogram)
+                         components=spec.components, keep_histogram=spec.keep_histogram,
+                         **_physics_inputs(spec, profile, frame, i))
+            if not warned(attrs["job_id"]):
+                why = implausible(frame, m, profile)
+                if why is not None:
+                    warn_once(attrs["job_id"], f"frame {i}: {why} [said once per job]")
             writer.add(frame_record(frame, m, frame_index=i, frame_seed=frame_seed))
             if on_frame is not None:
                 on_frame(1)
         return writer.close()
+
+
+PHYSICS = ("gt", "transient")
+TRANSIENT_STREAM = 2
+"""Seed stream of the transient render: SeedSequence([root, i, 2]) (the source's is 1)."""
+
+
+def _physics_inputs(spec: GenerateSpec, profile: Any, frame: Any, index: int) -> dict[str, Any]:
+    """simulate()'s physics arguments: none for "gt"; for "transient", the frame's scene rendered
+    into per-zone transients (`renderers.zone_transients`), which simulate never renders itself."""
+    if spec.physics == "gt":
+        return {}
+    from .. import renderers  # type: ignore[attr-defined]
+
+    seed = int(np.random.SeedSequence([int(spec.seed), int(index), TRANSIENT_STREAM]).generate_state(1)[0])
+    tr = renderers.zone_transients(frame.scene, profile, spp=spec.transient_spp, seed=seed, width=frame.width,
+                                   height=frame.height, intrinsics=frame.intrinsics)
+    return {"physics": "transient", "transients": tr}
 
 
 def _worker_init(progress_queue: Any = None) -> None:
@@ -259,7 +315,6 @@ def _prepare(spec: GenerateSpec, out: Path, resume: bool, command: str) -> tuple
 
     profile = load_profile(spec.sensor)
     job = spec.job(profile)
-    out.mkdir(parents=True, exist_ok=True)
     existing = sorted(p.name for p in out.glob("shard-*.h5"))
     if (out / MANIFEST_NAME).exists():
         if not resume:
@@ -273,7 +328,7 @@ def _prepare(spec: GenerateSpec, out: Path, resume: bool, command: str) -> tuple
         raise ResumeError(f"{out}: holds shard files ({existing[0]}, ...) but no {MANIFEST_NAME}; choose an empty --out")
     else:
         man = Manifest(job=job, frames_total=spec.frames, shard_size=spec.shard_size)
-    for tmp in out.glob(".shard-*.h5.tmp"):  # left by a killed run; never a finished shard
+    for tmp in out.glob(TEMP_GLOB):  # left by a killed run (we hold the lock); never a finished shard
         tmp.unlink()
     todo = []
     for index in range(spec.num_shards):
@@ -284,7 +339,8 @@ def _prepare(spec: GenerateSpec, out: Path, resume: bool, command: str) -> tuple
         man.shards.pop(name, None)
         todo.append(index)
     man.commands.append(command)
-    man.save(out)
+    with translate_enospc(out / MANIFEST_NAME):
+        man.save(out)
     return man, todo
 
 
@@ -302,15 +358,80 @@ def run_generate(spec: GenerateSpec, out_dir: str | Path, *, workers: int = 1, e
         raise ValueError(f"--engine: expected 'local' or 'ray', got {engine!r}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"--workers: expected a positive integer, got {workers!r}")
+    if str(out_dir).strip() == "":
+        raise ValueError("--out: empty path; name the output directory (use --out . for the current one)")
     out = Path(out_dir)
     command = command if command is not None else shlex.join(sys.argv)
     _check_source_length(spec)
+    _check_resources(spec, out, workers, resume)
+    _make_dir(out)
+    try:
+        with directory_lock(out, command):
+            return _run_locked(spec, out, workers, engine, address, resume, command, progress)
+    except PermissionError as err:
+        raise OutputError(f"--out {out}: cannot write {err.filename or out} ({err.strerror})") from err
+    except OSError as err:
+        if err.errno in (errno.EROFS, errno.EACCES):
+            raise OutputError(f"--out {out}: cannot write {err.filename or out} ({err.strerror})") from err
+        raise
+
+
+class OutputError(ValueError):
+    """The output directory cannot be created or written."""
+
+
+def _make_dir(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except FileExistsError as err:
+        raise OutputError(f"--out {out}: exists and is not a directory") from err
+    except OSError as err:
+        raise OutputError(f"--out {out}: cannot create the directory ({err.strerror}: {err.filename or out})") from err
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise OutputError(f"--out {out}: the directory is not writable by this user")
+
+
+def _frame_size(spec: GenerateSpec) -> tuple[int, int]:
+    """(W, H) of the job's frames without rendering: the spec's, the source's, else frame 0's."""
+    if spec.resolution is not None:
+        return int(spec.resolution[0]), int(spec.resolution[1])
+    _, source = _context(spec)
+    res = getattr(source, "resolution", None)
+    if res is not None:
+        return int(res[0]), int(res[1])
+    frame, _ = source.frame(0)
+    return int(frame.width), int(frame.height)
+
+
+def _check_resources(spec: GenerateSpec, out: Path, workers: int, resume: bool) -> None:
+    """Refuse, before anything is written, a job that cannot fit (dtofsim.generate.resources)."""
+    from ..profile import load_profile
+    from .resources import MAX_COMPRESSION, check_disk, check_memory, frame_stored_bytes
+
+    profile = load_profile(spec.sensor)
+    w, h = _frame_size(spec)
+    check_memory(profile, w, h, min(spec.shard_size, spec.frames), min(workers, spec.num_shards), spec.keep_histogram)
+    left, per_frame, measured = spec.frames, frame_stored_bytes(profile, w, h, spec.keep_histogram) / MAX_COMPRESSION, False
+    if resume and (out / MANIFEST_NAME).is_file():
+        try:
+            man = Manifest.load(out)
+        except ValueError:
+            man = None  # _prepare reports it
+        if man is not None and man.shards:
+            left = max(0, spec.frames - man.frames_done)
+            per_frame, measured = sum(r.bytes for r in man.shards.values()) / man.frames_done, True
+    check_disk(out, left, per_frame, measured=measured)
+
+
+def _run_locked(spec: GenerateSpec, out: Path, workers: int, engine: str, address: str | None, resume: bool,
+                command: str, progress: bool) -> Manifest:
     man, todo = _prepare(spec, out, resume, command)
     bar = Progress(spec.frames, initial=man.frames_done, enabled=progress)
 
     def done(rec: ShardRecord) -> None:
         man.shards[rec.name] = rec
-        man.save(out)
+        with translate_enospc(out / MANIFEST_NAME):
+            man.save(out)
 
     try:
         if not todo:

@@ -4,6 +4,8 @@
 A shard directory is `DIR/manifest.json` + `DIR/shard-XXXXX.h5`; docs/SHARDS.md documents the
 format for readers without dtofsim. `verify` trusts nothing: it checks every listed file's size,
 byte checksum, schema, job id and recomputed array checksum, and names every file that fails.
+It never stops at the first problem and never crashes on damage: a malformed manifest record,
+HDF5 metadata that no longer parses and a missing file are all reported in one run.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .manifest import MANIFEST_NAME, Manifest, ShardRecord, file_sha256, shard_name
+from .manifest import MANIFEST_NAME, TEMP_GLOB, Manifest, ShardRecord, file_sha256, shard_name
 from .reader import (
     attrs_dict,
     content_checksum,
@@ -73,12 +75,20 @@ def _foreign(path: Path, man: Manifest) -> str | None:
     try:
         with open_shard(path) as f:
             other = attrs_dict(f).get("job_id")
-    except SchemaError:
+    except Exception:
         return None
     return None if other == man.job_id else f"a shard of job {str(other)[:12]}, not this directory's {man.job_id[:12]}"
 
 
 def _check_one(out: Path, rec: ShardRecord, man: Manifest, deep: bool) -> Problem | None:
+    """The one problem of a listed shard, or None; whatever the damage, never raises."""
+    try:
+        return _check_listed(out, rec, man, deep)
+    except Exception as err:
+        return Problem(rec.name, "corrupt", f"unreadable ({type(err).__name__}: {err})")
+
+
+def _check_listed(out: Path, rec: ShardRecord, man: Manifest, deep: bool) -> Problem | None:
     path = out / rec.name
     if not path.is_file():
         return Problem(rec.name, "missing", "listed in the manifest but the file is absent")
@@ -105,7 +115,7 @@ def _check_one(out: Path, rec: ShardRecord, man: Manifest, deep: bool) -> Proble
         if deep:
             try:
                 got = content_checksum(f)
-            except OSError as err:  # a chunk that does not decompress
+            except (OSError, RuntimeError, KeyError, ValueError) as err:  # a chunk fails Fletcher-32 / decompression
                 return Problem(rec.name, "corrupt", f"unreadable data ({err})")
             if got != rec.content_sha256:
                 return Problem(rec.name, "corrupt", "array checksum differs from the manifest")
@@ -117,15 +127,25 @@ def verify(directory: str | Path, *, deep: bool = True) -> VerifyReport:
     out = Path(directory)
     report = VerifyReport(str(out))
     try:
-        man = Manifest.load(out)
-    except (FileNotFoundError, ValueError) as err:
+        man, record_problems = Manifest.load_lenient(out)
+    except (FileNotFoundError, ValueError, OSError) as err:
         report.problems.append(Problem(MANIFEST_NAME, "missing" if isinstance(err, FileNotFoundError) else "corrupt", str(err)))
+        for path in sorted(out.glob("*.h5")):
+            report.problems.append(Problem(path.name, "unfinished", "no readable manifest lists it"))
         return report
+    for text in record_problems:
+        report.problems.append(Problem(MANIFEST_NAME, "corrupt", text))
+    malformed = {n for n in (t.split("'")[1] for t in record_problems if t.startswith("shards['"))}
     for index in range(man.num_shards):
         name = shard_name(index)
         rec = man.shards.get(name)
         if rec is None:
-            state = "file present but not listed (its run was interrupted)" if (out / name).exists() else "not written yet"
+            if name in malformed:
+                state = "its manifest record is malformed (see manifest.json above), so the file cannot be checked"
+            elif (out / name).exists():
+                state = "file present but not listed (its run was interrupted)"
+            else:
+                state = "not written yet"
             report.problems.append(Problem(name, "unfinished", f"{state}; `dtofsim generate ... --resume` writes it"))
             continue
         report.checked += 1
@@ -139,7 +159,7 @@ def verify(directory: str | Path, *, deep: bool = True) -> VerifyReport:
             report.problems.append(Problem(path.name, "foreign", why))
     for name in sorted(set(man.shards) - expected):
         report.problems.append(Problem(name, "foreign", "listed in the manifest but outside the job's shard range"))
-    for tmp in sorted(out.glob(".shard-*.h5.tmp")):
+    for tmp in sorted(out.glob(TEMP_GLOB)):
         report.warnings.append(f"{tmp.name}: temp file of an interrupted run (never read; --resume removes it)")
     return report
 

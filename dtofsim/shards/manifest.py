@@ -8,6 +8,7 @@ is replaced atomically (temp file + fsync + rename) after every finished shard.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from dataclasses import asdict, dataclass, field
@@ -27,6 +28,8 @@ __all__ = [
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_FORMAT = "dtofsim-shards-manifest"
+MAX_SHARDS = 1_000_000
+"""More shards than this in one directory is a damaged manifest or a mistyped --frames."""
 
 
 def shard_name(index: int) -> str:
@@ -35,8 +38,43 @@ def shard_name(index: int) -> str:
 
 
 def temp_name(index: int) -> str:
-    """Where shard `index` is written before its rename; hidden and never matched by `*.h5`."""
-    return f".shard-{index:05d}.h5.tmp"
+    """Prefix of the temp names shard `index` is written under before its rename (the writer
+    appends `.PID-TOKEN.tmp`); hidden and never matched by `*.h5`."""
+    return f".shard-{index:05d}.h5"
+
+
+TEMP_GLOB = ".shard-*.tmp"
+"""Temp files of shard writers and rewriters (any version's naming)."""
+
+_INT_FIELDS = ("index", "first_frame", "frames", "bytes")
+_HEX_FIELDS = ("sha256", "content_sha256")
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def parse_record(name: Any, rec: Any) -> ShardRecord:
+    """One entry of the manifest's "shards", type-checked; ValueError naming the field otherwise."""
+    where = f"shards[{name!r}]"
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"{where}: the key must be a shard file name")
+    if not isinstance(rec, dict):
+        raise ValueError(f"{where} is {type(rec).__name__} {rec!r}, expected an object")
+    fields = {f.name for f in dataclasses.fields(ShardRecord)}
+    if set(rec) != fields:
+        extra, missing = sorted(set(rec) - fields), sorted(fields - set(rec))
+        raise ValueError(f"{where}: fields missing {missing}" + (f", unknown {extra}" if extra else ""))
+    if rec["name"] != name:
+        raise ValueError(f"{where}.name is {rec['name']!r}, expected {name!r}")
+    for key in _INT_FIELDS:
+        if not _is_int(rec[key]) or rec[key] < 0:
+            raise ValueError(f"{where}.{key} is {rec[key]!r}, expected an integer ≥ 0")
+    for key in _HEX_FIELDS:
+        v = rec[key]
+        if not isinstance(v, str) or len(v) != 64 or any(c not in "0123456789abcdef" for c in v):
+            raise ValueError(f"{where}.{key} is {v!r}, expected 64 hex digits")
+    return ShardRecord(**rec)
 
 
 def file_sha256(path: Path, block: int = 1 << 22) -> str:
@@ -122,28 +160,54 @@ class Manifest:
 
     @classmethod
     def load(cls, directory: Path) -> Manifest:
-        """Read DIR/manifest.json; a clear ValueError naming the file when it is not one."""
+        """Read DIR/manifest.json; a clear ValueError naming the file and field when it is not one."""
+        man, problems = cls.load_lenient(directory)
+        if problems:
+            raise ValueError(f"{Path(directory) / MANIFEST_NAME}: {problems[0]}")
+        return man
+
+    @classmethod
+    def load_lenient(cls, directory: Path) -> tuple[Manifest, list[str]]:
+        """The manifest with its well-formed shard records, and what is wrong with the rest.
+
+        For `verify`, which reports every problem in one run: a malformed record is left out
+        (and named), the others are kept. Anything wrong outside "shards" is fatal (ValueError).
+        """
         path = Path(directory) / MANIFEST_NAME
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no manifest (is this a dtofsim shard directory?)")
         try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            data = json.loads(path.read_bytes().decode("utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as err:
             raise ValueError(f"{path}: not valid JSON ({err})") from err
         if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
             got = data.get("format") if isinstance(data, dict) else type(data).__name__
             raise ValueError(f"{path}: field 'format' is {got!r}, expected {MANIFEST_FORMAT!r}")
-        try:
-            shards = {name: ShardRecord(**rec) for name, rec in data["shards"].items()}
-            man = cls(
-                job=data["job"],
-                frames_total=int(data["frames_total"]),
-                shard_size=int(data["shard_size"]),
-                shards=shards,
-                commands=list(data.get("commands", [])),
-            )
-        except (KeyError, TypeError) as err:
-            raise ValueError(f"{path}: missing or malformed field ({err})") from err
+        if not isinstance(data.get("job"), dict):
+            raise ValueError(f"{path}: field 'job' is {data.get('job')!r}, expected an object")
+        for key in ("frames_total", "shard_size"):
+            if not _is_int(data.get(key)) or data[key] < 1:
+                raise ValueError(f"{path}: field {key!r} is {data.get(key)!r}, expected a positive integer")
+        if -(-data["frames_total"] // data["shard_size"]) > MAX_SHARDS:
+            raise ValueError(f"{path}: frames_total {data['frames_total']} / shard_size {data['shard_size']} "
+                             f"makes more than {MAX_SHARDS} shards")
+        commands = data.get("commands", [])
+        if not isinstance(commands, list) or not all(isinstance(c, str) for c in commands):
+            raise ValueError(f"{path}: field 'commands' is {commands!r}, expected a list of strings")
+        problems: list[str] = []
+        shards: dict[str, ShardRecord] = {}
+        raw = data.get("shards")
+        if not isinstance(raw, dict):
+            problems.append(f"field 'shards' is {type(raw).__name__} {str(raw)[:60]}, expected an object "
+                            "of shard records (none of them can be checked against it)")
+            raw = {}
+        for name, rec in raw.items():
+            try:
+                shards[name] = parse_record(name, rec)
+            except ValueError as err:
+                problems.append(str(err))
+        man = cls(job=data["job"], frames_total=data["frames_total"], shard_size=data["shard_size"],
+                  shards=shards, commands=list(commands))
         if data.get("job_id") != man.job_id:
             raise ValueError(f"{path}: field 'job_id' {data.get('job_id')!r} does not match its 'job' (edited by hand?)")
-        return man
+        return man, problems

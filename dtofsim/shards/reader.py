@@ -1,4 +1,10 @@
-"""Read shards: open with a schema check, read one frame, turn it back into Frame + Measurement."""
+"""Read shards: open with a schema check, read one frame, turn it back into Frame + Measurement.
+
+Damage never comes back as data: from schema 1.1 every dataset carries Fletcher-32, which HDF5
+checks as it reads each chunk, and `attrs_sha256` is checked on open; any failure of HDF5 to
+read (a bad chunk, unparseable metadata) becomes a `CorruptShardError` naming the file, and
+for a frame read also the frame and the dataset.
+"""
 
 from __future__ import annotations
 
@@ -11,10 +17,23 @@ import numpy as np
 
 from ..frame import Frame
 from ..measurement import Measurement
-from .schema import DATASETS, FORMAT_NAME, REQUIRED_ATTRS, SchemaError, check_version
-from .writer import ContentHasher
+from .schema import (
+    CHECKED_SINCE,
+    DATASETS,
+    FORMAT_NAME,
+    REQUIRED_ATTRS,
+    CorruptShardError,
+    SchemaError,
+    check_version,
+)
+from .writer import ContentHasher, attrs_digest
 
-__all__ = ["attrs_dict", "format_components", "parse_components", "content_checksum", "open_shard", "read_frame", "to_frame", "to_measurement", "validate"]
+__all__ = ["attrs_dict", "format_components", "parse_components", "content_checksum", "open_shard", "read_frame",
+           "to_frame", "to_measurement", "validate"]
+
+READ_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError, UnicodeDecodeError)
+"""What h5py raises for damaged files: OSError for a failed filter (Fletcher-32) or read,
+KeyError/RuntimeError for metadata that no longer parses, the others for garbage values."""
 
 CACHE_BYTES = 8 << 20
 """Per-file chunk cache: a few frames' chunks; enough for frame-wise random access."""
@@ -49,8 +68,25 @@ def attrs_dict(f: h5py.File) -> dict[str, Any]:
     return {k: _py(v) for k, v in f.attrs.items()}
 
 
+def _version_at_least(version: str, floor: str) -> bool:
+    try:
+        return tuple(int(x) for x in version.split(".")) >= tuple(int(x) for x in floor.split("."))
+    except ValueError:
+        return False
+
+
 def validate(f: h5py.File, where: str) -> None:
-    """Raise SchemaError (naming `where` and the field) unless `f` is a readable shard."""
+    """Raise SchemaError (naming `where` and the field) unless `f` is a readable shard;
+    CorruptShardError when its metadata does not parse or its attributes fail `attrs_sha256`."""
+    try:
+        _validate(f, where)
+    except SchemaError:
+        raise
+    except READ_ERRORS as err:
+        raise CorruptShardError(f"{where}: damaged HDF5 metadata ({type(err).__name__}: {err})") from err
+
+
+def _validate(f: h5py.File, where: str) -> None:
     fmt = _py(f.attrs.get("format"))
     if fmt != FORMAT_NAME:
         raise SchemaError(f"{where}: attribute format={fmt!r}, expected {FORMAT_NAME!r} (not a dtofsim shard)")
@@ -60,6 +96,11 @@ def validate(f: h5py.File, where: str) -> None:
     missing = [a for a in REQUIRED_ATTRS if a not in f.attrs]
     if missing:
         raise SchemaError(f"{where}: missing attributes {missing}")
+    version = str(_py(f.attrs["schema_version"]))
+    if _version_at_least(version, CHECKED_SINCE):
+        attrs = attrs_dict(f)
+        if attrs.get("attrs_sha256") != attrs_digest(attrs):
+            raise CorruptShardError(f"{where}: attributes do not match their checksum attrs_sha256 (damaged file)")
     n = int(f.attrs["num_frames"])
     sizes: dict[str, int] = {}
     for name, spec in DATASETS.items():
@@ -87,8 +128,10 @@ def open_shard(path: str | Path, cache_bytes: int = CACHE_BYTES) -> h5py.File:
     path = Path(path)
     try:
         f = h5py.File(path, "r", rdcc_nbytes=cache_bytes)
-    except OSError as err:
-        raise SchemaError(f"{path}: cannot be opened as HDF5 ({err})") from err
+    except FileNotFoundError:
+        raise
+    except READ_ERRORS as err:
+        raise CorruptShardError(f"{path}: cannot be opened as HDF5 ({err})") from err
     try:
         validate(f, str(path))
     except BaseException:
@@ -98,13 +141,20 @@ def open_shard(path: str | Path, cache_bytes: int = CACHE_BYTES) -> h5py.File:
 
 
 def read_frame(f: h5py.File, i: int, keys: tuple[str, ...] | None = None) -> dict[str, Any]:
-    """Frame `i` of an open shard: every (or the named) dataset's slice; strings decoded."""
+    """Frame `i` of an open shard: every (or the named) dataset's slice; strings decoded.
+
+    A chunk that fails its Fletcher-32 checksum (or any other read failure) raises
+    CorruptShardError naming the shard, the frame and the dataset."""
     out: dict[str, Any] = {}
     for name in keys or DATASETS:
-        if name not in f:
-            continue
-        value = f[name][i]
-        out[name] = _py(value) if DATASETS[name].dtype in ("str", "int64", "uint64") else value
+        try:
+            if name not in f:
+                continue
+            value = f[name][i]
+            out[name] = _py(value) if DATASETS[name].dtype in ("str", "int64", "uint64") else value
+        except READ_ERRORS as err:
+            raise CorruptShardError(f"{f.filename}: frame {i}, dataset {name!r} cannot be read: damaged file "
+                                    f"({type(err).__name__}: {err}); `dtofsim shards verify` lists the damage") from err
     return out
 
 

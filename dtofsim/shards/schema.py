@@ -20,6 +20,7 @@ __all__ = [
     "DATASETS",
     "FORMAT_NAME",
     "SCHEMA_VERSION",
+    "CorruptShardError",
     "DatasetSpec",
     "SchemaError",
     "check_version",
@@ -27,8 +28,9 @@ __all__ = [
 ]
 
 FORMAT_NAME = "dtofsim-shard"
-SCHEMA_VERSION = "1.0"
-"""major.minor: a reader accepts any minor of its major; a newer major is refused."""
+SCHEMA_VERSION = "1.1"
+"""major.minor: a reader accepts any minor of its major; a newer major is refused.
+1.1: Fletcher-32 on every dataset (checked on every read) and `attrs_sha256`."""
 
 COMPRESSIONS = ("blosc-lz4", "blosc-zstd", "gzip", "lzf", "none")
 DEFAULT_COMPRESSION = "blosc-lz4"
@@ -38,6 +40,12 @@ DEFAULT_COMPRESSION = "blosc-lz4"
 
 class SchemaError(ValueError):
     """A file is not a dtofsim shard of a version this reader understands."""
+
+
+class CorruptShardError(SchemaError):
+    """A shard's bytes are damaged: a chunk fails its Fletcher-32 checksum, HDF5 metadata does
+    not parse, or a checksum recorded for it differs. The message names the file (and the frame
+    and dataset when reading one)."""
 
 
 @dataclass(frozen=True)
@@ -100,7 +108,10 @@ REQUIRED_ATTRS = (
     "compression",
     "command",  # the exact command line; the one attribute left out of the content checksum
 )
-UNHASHED_ATTRS = frozenset({"command", "content_sha256"})
+CHECKED_SINCE = "1.1"
+"""First schema version whose datasets all carry Fletcher-32 and whose file has `attrs_sha256`
+(sha256 of the attributes, checked when a reader opens the file)."""
+UNHASHED_ATTRS = frozenset({"command", "content_sha256", "attrs_sha256"})
 """Attributes left out of the content checksum: the command line (differs between runs that
 write the same content, e.g. another `--workers`) and the checksum itself."""
 
@@ -123,19 +134,20 @@ def check_version(version: object, where: str) -> None:
 
 
 def compression_kwargs(name: str) -> dict:
-    """h5py `create_dataset` keywords for one of COMPRESSIONS."""
+    """h5py `create_dataset` keywords for one of COMPRESSIONS, Fletcher-32 included (h5py puts
+    it last in the pipeline, so it checks the stored, compressed bytes before decompression)."""
     if name == "blosc-lz4" or name == "blosc-zstd":
         import hdf5plugin
 
         cname = name.split("-")[1]
         # nthreads is not part of the filter options, so output bytes do not depend on it.
-        return dict(hdf5plugin.Blosc(cname=cname, clevel=5, shuffle=hdf5plugin.Blosc.SHUFFLE))
+        return {**hdf5plugin.Blosc(cname=cname, clevel=5, shuffle=hdf5plugin.Blosc.SHUFFLE), "fletcher32": True}
     if name == "gzip":
-        return {"compression": "gzip", "compression_opts": 4, "shuffle": True}
+        return {"compression": "gzip", "compression_opts": 4, "shuffle": True, "fletcher32": True}
     if name == "lzf":
-        return {"compression": "lzf", "shuffle": True}
+        return {"compression": "lzf", "shuffle": True, "fletcher32": True}
     if name == "none":
-        return {}
+        return {"fletcher32": True}
     raise ValueError(f"compression={name!r}: expected one of {', '.join(COMPRESSIONS)}")
 
 

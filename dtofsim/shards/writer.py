@@ -1,9 +1,13 @@
 """Write one shard: frames + measurements in, a complete `shard-XXXXX.h5` (or nothing) out.
 
-The file is written as `.shard-XXXXX.h5.tmp` and renamed only after it is closed and fsynced,
-so a crash never leaves a partial file under a shard name. Files are byte-reproducible: HDF5
-creation times are off (`track_times=False`), the library version bounds are fixed and nothing
-time-dependent is stored, so equal inputs and attributes give equal bytes.
+The shard is built in memory (HDF5's core driver, no backing store) and only its finished file
+image goes to disk: first a free-space check against its exact size, then a plain write to a
+temp name unique to the process (`.shard-XXXXX.h5.PID-TOKEN.tmp`), fsync, rename. So HDF5
+never meets a failing disk (a full disk used to end in an HDF5 traceback and a segfault), a
+crash never leaves a partial file under a shard name, and two processes never share a temp
+file. Files are byte-reproducible: HDF5 creation times are off (`track_times=False`), the
+library version bounds are fixed and nothing time-dependent is stored, so equal inputs and
+attributes give equal bytes. Every dataset is chunked with Fletcher-32 (schema 1.1).
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ import contextlib
 import hashlib
 import json
 import os
+import secrets
 from pathlib import Path
 from typing import Any
 
@@ -19,9 +24,10 @@ import h5py
 import numpy as np
 
 from ..atomic import fsync_dir
+from ..diskspace import ensure_free, translate_enospc
 from ..frame import Frame
-from .manifest import ShardRecord, file_sha256
 from ..measurement import Measurement
+from .manifest import ShardRecord
 from .schema import (
     DATASETS,
     DEFAULT_COMPRESSION,
@@ -33,12 +39,44 @@ from .schema import (
     numpy_dtype,
 )
 
-__all__ = ["ContentHasher", "ShardWriter", "frame_record"]
+__all__ = ["ContentHasher", "ShardWriter", "attrs_digest", "frame_record", "publish_image", "unique_temp"]
 
 LIBVER = ("v110", "v110")
 SMALL_FRAME_BYTES = 4096
-"""Non-image per-frame datasets smaller than this are stored contiguous and uncompressed (a
-chunk per frame of a 3×3 matrix would cost more in chunk index than it holds)."""
+"""Non-image per-frame datasets smaller than this are stored uncompressed, several frames per
+chunk (a chunk per frame of a 3×3 matrix would cost more in chunk index than it holds)."""
+SMALL_CHUNK_BYTES = 64 << 10
+"""Target chunk size of those small datasets: one read checks (Fletcher-32) and caches many frames."""
+
+
+def unique_temp(path: Path) -> Path:
+    """A hidden temp name beside `path`, unique to this process and call (never `*.h5`)."""
+    return path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
+
+
+def publish_image(image: bytes, path: Path) -> str:
+    """Write a finished file image as `path`: free-space check, temp file, fsync, rename.
+
+    Returns the sha256 of the bytes. A full disk raises `DiskFullError` and leaves no temp file.
+    """
+    ensure_free(path.parent, len(image))
+    tmp = unique_temp(path)
+    try:
+        with translate_enospc(path, len(image)):
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            try:
+                view = memoryview(image)
+                while view:
+                    view = view[os.write(fd, view):]
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    fsync_dir(path.parent)
+    return hashlib.sha256(image).hexdigest()
 
 
 def _jsonable(value: Any) -> Any:
@@ -49,6 +87,20 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return value.tolist()
     return value
+
+
+def _hash_attrs(h: Any, attrs: dict[str, Any]) -> None:
+    for key in sorted(attrs):
+        if key not in UNHASHED_ATTRS:
+            h.update(f"attr {key} {json.dumps(_jsonable(attrs[key]), sort_keys=True)}\n".encode())
+
+
+def attrs_digest(attrs: dict[str, Any]) -> str:
+    """`attrs_sha256`: sha256 over the attributes the content checksum covers (cheap enough to
+    check on every open: HDF5 stores attribute values without a checksum of their own)."""
+    h = hashlib.sha256()
+    _hash_attrs(h, attrs)
+    return h.hexdigest()
 
 
 class ContentHasher:
@@ -74,9 +126,7 @@ class ContentHasher:
 
     def digest(self, attrs: dict[str, Any]) -> str:
         top = hashlib.sha256()
-        for key in sorted(attrs):
-            if key not in UNHASHED_ATTRS:
-                top.update(f"attr {key} {json.dumps(_jsonable(attrs[key]), sort_keys=True)}\n".encode())
+        _hash_attrs(top, attrs)
         for name in sorted(self._data):
             dtype, shape = self._meta[name]
             top.update(f"data {name} {dtype} {shape} {self._data[name].hexdigest()}\n".encode())
@@ -130,7 +180,7 @@ def frame_record(
 class ShardWriter:
     """Append frames to a new shard of a known frame count; `close()` publishes it.
 
-    Use as a context manager: leaving the block by an exception deletes the temp file.
+    Use as a context manager: leaving the block by an exception drops the shard (nothing on disk).
     """
 
     def __init__(
@@ -141,7 +191,6 @@ class ShardWriter:
         compression: str = DEFAULT_COMPRESSION,
     ) -> None:
         self.path = Path(path)
-        self.tmp = self.path.with_name(f".{self.path.name}.tmp")
         self.num_frames = int(num_frames)
         if self.num_frames < 1:
             raise ValueError(f"num_frames={num_frames}: a shard holds at least one frame")
@@ -155,8 +204,9 @@ class ShardWriter:
         self._keys: tuple[str, ...] | None = None
         self._ds: dict[str, Any] = {}  # chunked datasets, written frame by frame
         self._buffers: dict[str, Any] = {}  # small datasets, written whole at close
-        self.tmp.unlink(missing_ok=True)
-        self._file = h5py.File(self.tmp, "w", libver=LIBVER, track_order=True)
+        # In memory only: the name just has to be unique among this process's open files.
+        self._file = h5py.File(str(unique_temp(self.path)), "w", driver="core", backing_store=False,
+                               libver=LIBVER, track_order=True)
         for key, value in self.attrs.items():
             self._file.attrs[key] = value
 
@@ -167,6 +217,10 @@ class ShardWriter:
         if exc_type is not None:
             self.abort()
 
+    def _small_chunks(self, frame_shape: tuple[int, ...], itemsize: int) -> tuple[int, ...]:
+        per_frame = max(1, int(np.prod(frame_shape, dtype=np.int64)) * itemsize)
+        return (max(1, min(self.num_frames, SMALL_CHUNK_BYTES // per_frame)), *frame_shape)
+
     def _create(self, rec: dict[str, Any]) -> None:
         unknown = sorted(set(rec) - set(DATASETS))
         if unknown:
@@ -176,21 +230,23 @@ class ShardWriter:
                 continue
             spec = DATASETS[name]
             if spec.dtype == "str":
-                self._file.create_dataset(name, shape=(self.num_frames,), dtype=h5py.string_dtype("utf-8"), track_times=False)
+                # HDF5 allows no filter on variable-length strings: provenance text is covered by
+                # the content checksum (verify), not on read.
+                self._file.create_dataset(name, shape=(self.num_frames,), dtype=h5py.string_dtype("utf-8"),
+                                          track_times=False)
                 self._hasher.start(name, "str", (self.num_frames,))
                 self._buffers[name] = [""] * self.num_frames
                 continue
             arr = np.asarray(rec[name])
             shape = (self.num_frames, *arr.shape)
             dtype = numpy_dtype(spec)
-            kwargs: dict[str, Any] = {}
-            chunked = "H" in spec.dims or arr.size * dtype.itemsize >= SMALL_FRAME_BYTES
-            if chunked:
-                kwargs = {"chunks": (1, *arr.shape), **self._filters}
-            ds = self._file.create_dataset(name, shape=shape, dtype=dtype, track_times=False, **kwargs)
-            if chunked:
+            if "H" in spec.dims or arr.size * dtype.itemsize >= SMALL_FRAME_BYTES:
+                ds = self._file.create_dataset(name, shape=shape, dtype=dtype, track_times=False,
+                                               chunks=(1, *arr.shape), **self._filters)
                 self._ds[name] = ds
             else:
+                self._file.create_dataset(name, shape=shape, dtype=dtype, track_times=False,
+                                          chunks=self._small_chunks(arr.shape, dtype.itemsize), fletcher32=True)
                 self._buffers[name] = np.zeros(shape, dtype)
             self._hasher.start(name, spec.dtype, shape)
         self._keys = tuple(k for k in DATASETS if k in rec)
@@ -227,33 +283,33 @@ class ShardWriter:
         self._count += 1
 
     def close(self) -> ShardRecord:
-        """Flush, fsync and rename into place; returns the record for the manifest."""
+        """Finish the file image, check free space, write it, fsync and rename into place;
+        returns the record for the manifest."""
         if self._count != self.num_frames:
             self.abort()
             raise ValueError(f"{self.path.name}: got {self._count} frames, expected {self.num_frames}")
-        for name, buf in self._buffers.items():
-            self._file[name][...] = buf
-        content = self._hasher.digest(self.attrs)
-        self._file.attrs["content_sha256"] = content  # lets a reader self-check without the manifest
-        self._file.close()
-        with open(self.tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        size = self.tmp.stat().st_size
-        digest = file_sha256(self.tmp)
-        os.replace(self.tmp, self.path)
-        fsync_dir(self.path.parent)
+        try:
+            for name, buf in self._buffers.items():
+                self._file[name][...] = buf
+            content = self._hasher.digest(self.attrs)
+            self._file.attrs["content_sha256"] = content  # lets a reader self-check without the manifest
+            self._file.attrs["attrs_sha256"] = attrs_digest(self.attrs)
+            self._file.flush()
+            image = self._file.id.get_file_image()
+        finally:
+            self.abort()
+        digest = publish_image(image, self.path)
         return ShardRecord(
             name=self.path.name,
             index=int(self.attrs["shard_index"]),
             first_frame=int(self.attrs["first_frame"]),
             frames=self.num_frames,
-            bytes=size,
+            bytes=len(image),
             sha256=digest,
             content_sha256=content,
         )
 
     def abort(self) -> None:
-        """Drop the partial file."""
+        """Drop the in-memory file (nothing of it is on disk yet)."""
         with contextlib.suppress(Exception):  # already closed
             self._file.close()
-        self.tmp.unlink(missing_ok=True)
