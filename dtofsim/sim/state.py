@@ -77,9 +77,10 @@ class ZoneState:
 
     def set_range(self, mask: np.ndarray, range_m: np.ndarray, label: int) -> None:
         """Replace the primary range under `mask` with a wrong value and record why; the primary
-        target becomes that value (σ and signal stay those of the return that was measured)."""
+        target becomes that value and the only one (σ and signal stay those of the return that was
+        measured)."""
         self.range_m = np.where(mask, range_m, self.range_m)
-        self.targets_m = self.targets_m.copy()
+        self.targets_m = np.where(np.asarray(mask)[:, None], np.nan, self.targets_m)
         self.targets_m[:, 0] = np.where(mask, self.range_m, self.targets_m[:, 0])
         self.label = np.where(mask, np.uint8(label), self.label).astype(np.uint8)
 

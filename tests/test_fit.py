@@ -1,0 +1,155 @@
+"""`dtofsim.fit` and `dtofsim sensors fit`: readers, statistics, the fit recovering known noise,
+clear errors on bad input, and the real A0 flight."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import dtofsim
+from dtofsim.cli.main import main
+from dtofsim.fit.fit import fit_profile, set_toml_value, simulate_log
+from dtofsim.fit.logs import LogError, read_csv_log, read_eth_matrix_tof, read_log
+from dtofsim.fit.stats import bin_edges, bin_stats, robust_sigma
+from dtofsim.profile import profile_from_toml_text
+
+A0 = Path("dtof/vl53l5cx-eth-matrix-tof/Approach/A0")
+CENTRE = np.array([27, 28, 35, 36])
+
+
+def _write_csv(path: Path, log) -> None:
+    rows = ["frame,zone,range_m,valid,reference_m"]
+    for f, z, r, v, ref in zip(log.frame, log.zone, log.range_m, log.valid, log.reference_m, strict=True):
+        rows.append(f"{f},{z},{'' if not np.isfinite(r) else f'{r:.6f}'},{int(v)},{ref:.6f}")
+    path.write_text("\n".join(rows) + "\n")
+
+
+def test_robust_sigma_ignores_outliers() -> None:
+    x = np.random.default_rng(0).normal(0, 0.02, 2000)
+    x[:50] = 3.0
+    assert robust_sigma(x) == pytest.approx(0.02, rel=0.1)
+
+
+def test_bin_stats_separates_wrong_returns() -> None:
+    rng = np.random.default_rng(1)
+    ref = np.repeat(np.linspace(0.6, 2.9, 100), 4)
+    rng_m = ref + rng.normal(0.01, 0.02, ref.size)
+    rng_m[::10] = 0.05  # the floor: valid but wrong
+    valid = np.ones(ref.size, bool)
+    valid[1::7] = False
+    from dtofsim.fit.logs import ZoneLog
+
+    log = ZoneLog("t", 8, 8, np.repeat(np.arange(100), 4), np.tile(CENTRE, 100), np.where(valid, rng_m, np.nan),
+                  valid, np.full(ref.size, -1), ref, np.full(ref.size, np.nan))
+    stats = [b for b in bin_stats(log, bin_edges(0.5, 3.0)) if b.records]
+    for b in stats:
+        assert b.valid_fraction == pytest.approx(6 / 7, abs=0.06)
+        assert b.wrong_fraction == pytest.approx(0.1, abs=0.07)
+        assert b.sigma_m == pytest.approx(0.02, rel=0.35)
+        assert b.bias_m == pytest.approx(0.01, abs=0.008)
+
+
+def test_set_toml_value_keeps_comments_and_adds_sections() -> None:
+    text = "# head\n[photons]\n# why\nsignal_at_1m = 6000.0  # counts\nambient_per_bin = 1\n\n[camera]\nwidth = 1\n"
+    out = set_toml_value(text, "photons", "signal_at_1m", 2000.5)
+    out = set_toml_value(out, "noise", "floor_m", 0.017)
+    out = set_toml_value(out, "camera", "height", 2)
+    assert "# head" in out and "# why" in out and "signal_at_1m = 2000.5  # counts" in out
+    import tomllib
+
+    data = tomllib.loads(out)
+    assert data["photons"]["signal_at_1m"] == 2000.5 and data["noise"]["floor_m"] == 0.017
+    assert data["camera"] == {"width": 1, "height": 2}
+
+
+def test_fit_recovers_a_known_sensor(tmp_path: Path) -> None:
+    """A log simulated from a profile with known budget and noise floor: the fit, started from a
+    base with other values, lands near them and its simulation matches the log."""
+    base = dtofsim.load_profile("vl53l5cx")
+    truth = base.replace(photons__signal_at_1m=1500.0, noise__floor_m=0.03, noise__growth=0.0,
+                         noise__frame_drift_m=0.0, noise__bias_m=0.0, noise__gain=0.0)
+    ranges = np.repeat(np.linspace(0.6, 3.9, 12), 5)
+    log = simulate_log(truth, ranges, CENTRE, 0.45, seed=7)
+    _write_csv(tmp_path / "log.csv", log)
+    real = read_csv_log(tmp_path / "log.csv", 8, 8)
+    res = fit_profile(real, base, target_reflectance=0.45, edges=bin_edges(0.5, 4.0, 0.5), frames_per_bin=12,
+                      report_frames_per_bin=24)
+    assert res.fitted["photons.signal_at_1m"] == pytest.approx(1500.0, rel=0.35)
+    assert np.hypot(res.fitted["noise.floor_m"], res.fitted["noise.frame_drift_m"]) == pytest.approx(0.03, rel=0.3)
+    for r, s in zip(res.real, res.sim, strict=True):
+        if r.enough:
+            assert abs(r.valid_fraction - s.valid_fraction) <= 0.15
+    prof = profile_from_toml_text(res.toml_text)
+    assert prof.noise.enabled and prof.toml_text.startswith("# Fitted by `dtofsim sensors fit`")
+
+
+def test_bad_input_names_the_file(tmp_path: Path) -> None:
+    noref = tmp_path / "noref.csv"
+    noref.write_text("frame,zone,range_m,valid\n0,27,1.0,1\n")
+    with pytest.raises(LogError, match="noref.csv: no reference"):
+        read_log([noref], "csv", 8, 8)
+    with pytest.raises(LogError, match="unknown capture format"):
+        read_log([noref], "lidar", 8, 8)
+    few = tmp_path / "few.csv"
+    few.write_text("frame,zone,range_m,valid,reference_m\n0,27,1.0,1,1.0\n1,27,2.0,1,2.0\n")
+    with pytest.raises(LogError, match="few.csv: too few frames per bin"):
+        fit_profile(read_log([few], "csv", 8, 8), dtofsim.load_profile("vl53l5cx"))
+    flight = tmp_path / "flight"
+    flight.mkdir()
+    (flight / "state_ToF.csv").write_text("1000,0,0\n" + "1000,1,5\n" * 64)
+    with pytest.raises(LogError, match="flight: no reference"):
+        read_eth_matrix_tof(flight)
+    (flight / "state_Vicon.csv").write_text("name,timeStamp,posx,posy,posz,qw,qx,qy,qz\n"
+                                            + "".join(f"{b},{t},0,0,0.4,1,0,0,0\n" for t in (900000, 900100)
+                                                      for b in ("Drone", "Surface")))
+    with pytest.raises(LogError, match="flight: the clocks do not match"):
+        read_eth_matrix_tof(flight)
+    res = CliRunner().invoke(main, ["sensors", "fit", str(noref), "--base", "vl53l5cx", "--out",
+                                    str(tmp_path / "x.toml"), "--format", "csv"])
+    assert res.exit_code != 0 and "noref.csv: no reference" in res.output
+    assert not (tmp_path / "x.toml").exists()
+
+
+@pytest.mark.shared_data
+def test_a0_flight_statistics(shared_data: Path) -> None:
+    """The real VL53L5CX: the lag the reader estimates, and σ of 1–3 cm where shot noise alone
+    gives a few mm (issue 11)."""
+    log = read_eth_matrix_tof(shared_data / A0)
+    assert 60 <= log.lag_ms <= 130
+    stats = [b for b in bin_stats(log, bin_edges()) if b.enough]
+    assert len(stats) >= 5
+    assert all(0.012 <= b.sigma_m <= 0.035 for b in stats)
+    assert stats[-1].valid_fraction < 0.7 and stats[0].valid_fraction > 0.9
+
+
+@pytest.mark.shared_data
+def test_shipped_vl53l5cx_reads_like_a0(shared_data: Path) -> None:
+    """The fidelity goal of bench/fidelity.py, on fewer simulated frames."""
+    from dtofsim.fit.fit import _sim_ranges
+
+    log = read_eth_matrix_tof(shared_data / A0)
+    real = bin_stats(log, bin_edges())
+    ranges, zones = _sim_ranges(log, real, 48)
+    sim = bin_stats(simulate_log(dtofsim.load_profile("vl53l5cx"), ranges, zones, 0.45, seed=1), bin_edges(),
+                    min_frames=1, min_records=1)
+    for r, s in zip(real, sim, strict=True):
+        if r.enough:
+            assert abs(r.valid_fraction - s.valid_fraction) <= 0.12, r
+            assert 1 / 1.6 <= s.sigma_m / r.sigma_m <= 1.6, (r, s)
+
+
+@pytest.mark.shared_data
+def test_cli_fit_on_a0(shared_data: Path, tmp_path: Path) -> None:
+    out, js, png = tmp_path / "a0.toml", tmp_path / "a0.json", tmp_path / "a0.png"
+    res = CliRunner().invoke(main, ["sensors", "fit", str(shared_data / A0), "--base", "vl53l5cx", "--out", str(out),
+                                    "--json", str(js), "--report", str(png)])
+    assert res.exit_code == 0, res.output
+    assert "clock lag" in res.output and "valid real" in res.output
+    prof = dtofsim.load_profile(out)
+    assert 0.005 <= prof.noise.floor_m <= 0.03
+    summary = json.loads(js.read_text())
+    assert summary["lag_ms"] == pytest.approx(90, abs=40) and png.stat().st_size > 10_000
