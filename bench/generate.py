@@ -4,7 +4,11 @@ a dataset (or the synthetic source), with the write's time split into HDF5 C wor
 disk), hashing and Python.
 
     python bench/generate.py [--source procedural] [--frames 4] [--resolution 160x120] [--spp 4]
+                             [--share-frames 16] [--skip-e2e]
                              [--io-source redwood-sample] [--io-frames 32] [--io-resolution 640x480]
+
+First, `generate` against the renderer's steady-state speed for the same frames (cold kernel
+cache; see `render_share`).
 
 Figures are printed with ratios against a baseline measured in the same run (1 worker; the
 uncompressed write), since absolute numbers depend on the machine's load.
@@ -54,6 +58,85 @@ def end_to_end(args: argparse.Namespace, tmp: Path) -> None:
     dt = time.perf_counter() - t0
     read = reps * len(ds) / dt
     print(f"ShardDataset read: {read:.1f} frames/s ({read / rates[1]:.0f}x the 1-worker generate rate)")
+
+
+def render_share(args: argparse.Namespace, tmp: Path) -> None:
+    """`generate` against the renderer's steady state for the same frames (issue 15 item 4).
+
+    Runs in child processes whose HOME starts empty, so Dr.Jit's on-disk kernel cache and the
+    variant-probe cache start cold as on a fresh machine; a second child then makes other rooms
+    (root seed 1) with the caches the first left, as a user's next job would. The child times `generate` (1 worker, procedural source) with every
+    `procedural_frame` call timed inside it, then renders the same frames again in the same,
+    now warm, process: that second pass is the renderer's steady state. The rest of `generate`
+    (simulate, write, checksums, manifest) and the renders' set-up and compilation are the gap.
+    """
+    import os
+    import subprocess
+    import sys
+
+    home = tmp / "cold-home"
+    home.mkdir()
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("DTOFSIM_LLVM", "DTOFSIM_CUDA", "XDG_CACHE"))}
+    env.update(HOME=str(home), OMP_NUM_THREADS="1")
+    for seed, when in ((0, "a fresh machine: empty kernel and probe caches"),
+                       (1, "the next job, other rooms: caches as the first job left them")):
+        print(f"[{when}]", flush=True)
+        cmd = [sys.executable, __file__, "--share-child", "--sensor", args.sensor, "--share-frames",
+               str(args.share_frames), "--share-seed", str(seed), "--spp", str(args.spp),
+               "--resolution", f"{args.resolution[0]}x{args.resolution[1]}"]
+        subprocess.run(cmd, check=True, env=env, cwd=tmp)
+
+
+def _share_child(args: argparse.Namespace) -> None:
+    import tempfile
+
+    import dtofsim.renderers as renderers
+    from dtofsim.generate.job import GenerateSpec, run_generate
+    from dtofsim.generate.sources import source_seed
+
+    n, (w, h) = args.share_frames, args.resolution
+    real, spent = renderers.procedural_frame, []
+
+    def timed(**kw):  # the generate source calls dtofsim.renderers.procedural_frame
+        t0 = time.perf_counter()
+        try:
+            return real(**kw)
+        finally:
+            spent.append(time.perf_counter() - t0)
+
+    t0 = time.perf_counter()
+    renderers.use_variant()  # the variant probe (a child process), once per process
+    t_probe = time.perf_counter() - t0
+    import drjit as dr
+
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    renderers.procedural_frame = timed
+    spec = GenerateSpec(sensor=args.sensor, source="procedural", frames=n, seed=args.share_seed, shard_size=n,
+                        resolution=(w, h), spp=args.spp)
+    with tempfile.TemporaryDirectory() as out:
+        t0 = time.perf_counter()
+        run_generate(spec, Path(out) / "shards", workers=1, progress=False, command="bench")
+        t_gen = time.perf_counter() - t0
+    renderers.procedural_frame = real
+    t_gen += t_probe
+    t_render = sum(spent)
+    jit = [k for k in dr.kernel_history() if k["type"] == dr.KernelType.JIT]
+    compiled = [k for k in jit if not k["cache_hit"]]
+    t_compile = sum(k["codegen_time"] + k["backend_time"] for k in compiled) / 1e3
+    dr.set_flag(dr.JitFlag.KernelHistory, False)
+    t0 = time.perf_counter()
+    for i in range(n):
+        real(seed=source_seed(args.share_seed, i), width=w, height=h, spp=args.spp)
+    t_steady = time.perf_counter() - t0
+    print(f"generate vs steady-state rendering (procedural {w}x{h}, {args.spp} spp, {n} frames, {args.sensor}, "
+          f"1 worker, root seed {args.share_seed}): generate {n / t_gen:.2f} frames/s, renderer steady state "
+          f"{n / t_steady:.2f} frames/s: end to end = {t_steady / t_gen:.0%} of the renderer (goal >= 80%)")
+    print(f"  generate's {t_gen:.2f} s: rendering {t_render:.2f} s (steady state {t_steady:.2f} s, so set-up "
+          f"and kernel compilation {max(0.0, t_render - t_steady):.2f} s), everything else (process set-up, "
+          f"profile, simulate, write, checksums, manifest) {t_gen - t_render - t_probe:.2f} s, variant probe "
+          f"{t_probe:.2f} s")
+    print(f"  kernels: {len(jit)} launched, {len(compiled)} compiled ({t_compile:.2f} s of codegen + LLVM), "
+          f"the rest reused; tracing and launching the rest of the set-up")
 
 
 _last_record: list = []
@@ -180,12 +263,22 @@ def main() -> None:
     ap.add_argument("--io-frames", type=int, default=32)
     ap.add_argument("--io-resolution", type=_res, default=(640, 480))
     ap.add_argument("--skip-e2e", action="store_true")
+    ap.add_argument("--share-frames", type=int, default=16,
+                    help="frames for generate vs the renderer's steady state (0 skips it)")
+    ap.add_argument("--share-child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--share-seed", type=int, default=0, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.share_child:
+        _share_child(args)
+        return
     with tempfile.TemporaryDirectory(prefix="dtofsim-bench-") as t:
         tmp = Path(t)
+        if args.share_frames > 0:
+            render_share(args, tmp)
         if not args.skip_e2e:
             end_to_end(args, tmp)
-        io_only(args, tmp)
+        if args.io_frames > 0:
+            io_only(args, tmp)
 
 
 if __name__ == "__main__":

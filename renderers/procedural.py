@@ -142,16 +142,27 @@ def _bsdf(mat: dict[str, Any], specular_alpha: float | None = None) -> dict[str,
     if specular_alpha is not None and kind == "mirror":
         return {"type": "twosided", "b": {"type": "roughconductor", "material": "none", "alpha": float(specular_alpha)}}
     if specular_alpha is not None and kind == "glass":
-        return {"type": "roughdielectric", "int_ior": float(mat["ior"]), "ext_ior": 1.0, "alpha": float(specular_alpha)}
+        return {"type": "roughdielectric", "int_ior": _ior(mat), "ext_ior": 1.0, "alpha": float(specular_alpha)}
     if kind in ("diffuse", "dark"):
         return {"type": "twosided", "b": {"type": "diffuse", "reflectance": {"type": "rgb", "value": mat["rgb"]}}}
     if kind == "mirror":
         return {"type": "twosided", "b": {"type": "conductor", "material": "none"}}
     if kind == "glass":
-        return {"type": "dielectric", "int_ior": float(mat["ior"]), "ext_ior": 1.0}
+        return {"type": "dielectric", "int_ior": _ior(mat), "ext_ior": 1.0}
     if kind == "glossy":
         return {"type": "twosided", "b": {"type": "roughconductor", "material": "Al", "alpha": float(mat["alpha"])}}
     raise ValueError(f"scene description: unknown material kind {kind!r}")
+
+
+_GLASS_IORS = (1.45, 1.5, 1.55, 1.6)
+"""The refractive indices glass is rendered with: a dielectric's index is a constant inside the
+compiled kernel, so the description's index (drawn in [1.45, 1.6]) is rendered at the nearest of
+these four (normal-incidence reflectance 3.4–5.3 %, off by ≤ 0.3 points) and every room carries
+all four (see `build_scene`)."""
+
+
+def _ior(mat: dict[str, Any]) -> float:
+    return min(_GLASS_IORS, key=lambda n: abs(n - float(mat["ior"])))
 
 
 def _trimesh_of(obj: dict[str, Any]):
@@ -192,7 +203,7 @@ def _trimesh_of(obj: dict[str, Any]):
     raise ValueError(f"scene description: unknown mesh shape {shape!r}")
 
 
-def _mi_mesh(mi: Any, name: str, tm: Any, to_world: np.ndarray, bsdf: Any) -> Any:
+def _mi_mesh(mi: Any, name: str, tm: Any, to_world: np.ndarray, bsdf: Any, emitter: Any = None) -> Any:
     """A Mitsuba mesh from trimesh arrays (scalar variants need Dr.Jit's scalar dynamic arrays)."""
     import drjit as dr
 
@@ -201,6 +212,8 @@ def _mi_mesh(mi: Any, name: str, tm: Any, to_world: np.ndarray, bsdf: Any) -> An
     f = np.asarray(tm.faces, dtype=np.uint32)
     props = mi.Properties()
     props["bsdf"] = bsdf
+    if emitter is not None:
+        props["emitter"] = emitter
     mesh = mi.Mesh(name, len(v), len(f), props=props)
     params = mi.traverse(mesh)
     if mi.variant().startswith("scalar"):
@@ -227,27 +240,33 @@ def _trs(center, scale, yaw_deg: float = 0.0) -> np.ndarray:
 
 
 # The kernel Dr.Jit compiles for a render depends on the scene's *structure* (how many shapes of
-# each type, in which order, how many BSDFs of each type, how many emitters of each type), not on
-# positions, sizes or colours, which live in buffers. Procedural rooms differ in structure, so
-# without care every room compiles new kernels (measured: 0.15–0.4 s per frame at 160×120, 2–4×
-# the render itself). `build_scene` therefore lays every room out in one canonical structure:
-# shapes grouped by type in a fixed order, each group padded with parked copies to a fixed count,
-# BSDF types padded to fixed counts, and parked emitters with zero power and zero sampling weight.
-# Parked shapes sit far below the closed room, so no ray reaches them; zero-weight emitters are
-# never sampled. Images keep their meaning; the kernels are compiled once per process (and are
-# then found in Dr.Jit's on-disk cache). `tests/test_renderers.py` checks the layout is shared.
-_MAX_OBJECTS, _MAX_PANELS, _MAX_LIGHTS = 10, 2, 3  # the ranges describe_room draws from
-_SHAPE_SLOTS = {  # shape group → count; rectangles carry the spare BSDFs (see _BSDF_SLOTS)
-    "rectangle": 0, "cube": _MAX_OBJECTS, "sphere": _MAX_OBJECTS, "cylinder": _MAX_OBJECTS,
-    "disk": _MAX_OBJECTS, "mesh": _MAX_OBJECTS, "area_light": _MAX_LIGHTS,
+# each type, in which order, how many BSDFs of each type, which emitters; constants such as a
+# dielectric's index), not on positions, sizes or colours, which live in buffers. Procedural rooms
+# differ in structure, so without care every room compiles new kernels (measured: 0.15–0.4 s per
+# frame at 160×120, 2–4× the render itself). `build_scene` therefore lays rooms out in a few
+# canonical structures: shapes grouped by type in a fixed order, each group and each BSDF type
+# padded with parked copies to a fixed count (a small tier that holds ≥ 99 % of rooms, else the
+# most `describe_room` can draw), parked emitters with zero power and zero sampling weight, and
+# glass rendered at one of four indices, all four present in every room. Parked shapes sit far
+# below the closed room, so no ray reaches them; zero-weight emitters are never sampled. Padding
+# costs tracing time per instance, hence the small first tier. `tests/test_renderers.py` checks
+# that rooms share their kernels.
+_MAX_OBJECTS = 10  # describe_room: 4–10 objects, ≤ 2 wall panels, 1–3 lights (the first an area light)
+_SHAPE_TIERS = {  # shape group → (first tier, most possible)
+    "rectangle": (8, 8), "cube": (4, _MAX_OBJECTS), "sphere": (3, _MAX_OBJECTS), "cylinder": (3, _MAX_OBJECTS),
+    "disk": (3, _MAX_OBJECTS), "mesh": (7, _MAX_OBJECTS), "area_light": (3, 3),
 }
-_BSDF_SLOTS = {  # BSDF kind → count: the most a room can hold (a cylinder brings two shapes)
-    "diffuse": 6 + 2 * _MAX_OBJECTS, "mirror": 2 * _MAX_OBJECTS + 1, "glass": 2 * _MAX_OBJECTS + 1,
-    "glossy": 2 * _MAX_OBJECTS,
+_BSDF_TIERS = {  # BSDF kind → (first tier, most possible); a cylinder brings two shapes
+    "diffuse": (16, 6 + 2 * _MAX_OBJECTS), "mirror": (4, 2 * _MAX_OBJECTS + 1),
+    "glass": (5, 2 * _MAX_OBJECTS + 1), "glossy": (3, 2 * _MAX_OBJECTS),
 }
-_SHAPE_SLOTS["rectangle"] = sum(_BSDF_SLOTS.values()) - sum(
-    n for k, n in _SHAPE_SLOTS.items() if k not in ("rectangle", "area_light"))
-_POINT_LIGHT_SLOTS = _MAX_LIGHTS - 1  # the first light is always an area light
+_POINT_LIGHT_SLOTS = 2
+
+
+def _tier(n: int, tiers: tuple[int, int]) -> int:
+    return tiers[0] if n <= tiers[0] else tiers[1]
+
+
 _PARK_Y = -1000.0  # parked shapes: far below the floor
 
 
@@ -272,10 +291,22 @@ def _parked(mi: Any, group: str, i: int, bsdf: dict[str, Any]) -> Any:
         return _mi_mesh(mi, f"parked_mesh{i}", trimesh.creation.box(extents=[1e-3] * 3), _trs(c, [1, 1, 1]),
                         mi.load_dict(bsdf))
     if group == "area_light":
-        return {"type": "rectangle", "to_world": T(small.tolist()),
-                "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.8}},
-                "emitter": {"type": "area", "radiance": {"type": "rgb", "value": 0.0}, "sampling_weight": 0.0}}
+        return _area_light(mi, f"parked_light{i}", small, [0.0, 0.0, 0.0], sampling_weight=0.0)
     raise ValueError(group)
+
+
+def _area_light(mi: Any, name: str, to_world: np.ndarray, radiance: Any, sampling_weight: float = 1.0) -> Any:
+    """A rectangular area light (Mitsuba's unit rectangle under `to_world`) as a two-triangle mesh:
+    a `rectangle` shape's transform is baked into the emitter-sampling code as a constant, a
+    mesh's vertices are a buffer, so every room shares one kernel."""
+    import trimesh
+
+    quad = trimesh.Trimesh(vertices=[[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], faces=[[0, 1, 2], [0, 2, 3]],
+                           process=False)
+    emitter = mi.load_dict({"type": "area", "radiance": {"type": "rgb", "value": list(radiance)},
+                            "sampling_weight": float(sampling_weight)})
+    bsdf = mi.load_dict({"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.8}})
+    return _mi_mesh(mi, name, quad, np.asarray(to_world, dtype=np.float64), bsdf, emitter)
 
 
 def build_scene(desc: dict[str, Any], *, lights: bool = True, extra: dict[str, Any] | None = None,
@@ -286,8 +317,8 @@ def build_scene(desc: dict[str, Any], *, lights: bool = True, extra: dict[str, A
     sensor, and room light must not land in the time histogram). No sensor is included: callers
     pass one to `mi.render`. `extra` entries are added to the scene dictionary as they are;
     `specular_alpha` makes mirrors and glass slightly rough (the transient path, see `transient`).
-    Every room has the same structure (see the note above `_SHAPE_SLOTS`), so one compiled
-    kernel renders them all.
+    Rooms share a few canonical structures (see the note above `_SHAPE_TIERS`), so a handful of
+    compiled kernels renders them all.
     """
     import mitsuba as mi
 
@@ -295,12 +326,15 @@ def build_scene(desc: dict[str, Any], *, lights: bool = True, extra: dict[str, A
         raise ValueError(f"scene description: kind {desc.get('kind')!r} is not 'procedural'")
     w, h, d = desc["room_m"]
     T = mi.ScalarTransform4f
-    groups: dict[str, list[tuple[str, Any]]] = {g: [] for g in _SHAPE_SLOTS}
-    kinds = dict.fromkeys(_BSDF_SLOTS, 0)
+    groups: dict[str, list[tuple[str, Any]]] = {g: [] for g in _SHAPE_TIERS}
+    kinds = dict.fromkeys(_BSDF_TIERS, 0)
+
+    mats: list[dict[str, Any]] = []
 
     def add(group: str, name: str, entry: Any, mat: dict[str, Any]) -> None:
         groups[group].append((name, entry))
         kinds[_bsdf_kind(mat)] += 1
+        mats.append(mat)
 
     # Rectangles span [-1, 1]² in their local xy plane; (u, v) are chosen so the normal faces in.
     ex, ey, ez = np.eye(3)
@@ -345,52 +379,44 @@ def build_scene(desc: dict[str, Any], *, lights: bool = True, extra: dict[str, A
             if li["kind"] == "area":
                 sx, sz = li["size_m"]
                 m = _frame(li["center_m"], ex * sx / 2, ez * sz / 2)  # normal faces down
-                groups["area_light"].append((li["name"], {
-                    "type": "rectangle", "to_world": T(m.tolist()),
-                    "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.8}},
-                    "emitter": {"type": "area", "radiance": {"type": "rgb", "value": li["radiance"]}}}))
-            else:
-                points.append((li["name"], {"type": "point", "position": li["center_m"],
+                groups["area_light"].append((li["name"], _area_light(mi, li["name"], m, li["radiance"])))
+            else:  # placed by to_world: a `position` would be baked into the kernel as a constant
+                points.append((li["name"], {"type": "point", "to_world": T(_trs(li["center_m"], [1, 1, 1]).tolist()),
                                             "intensity": {"type": "rgb", "value": li["intensity"]}}))
 
-    # Spare BSDFs, one per parked shape, so every room holds the same BSDF types in the same counts.
-    spare = [k for k, n in _BSDF_SLOTS.items() for _ in range(n - kinds[k])]
-    spare_mat = {"diffuse": {"kind": "diffuse", "rgb": [0.5, 0.5, 0.5]}, "mirror": {"kind": "mirror"},
-                 "glass": {"kind": "glass", "ior": 1.5}, "glossy": {"kind": "glossy", "alpha": 0.2}}
+    # Canonical counts (tiers), then spare BSDFs, one per parked shape, so rooms hold the same BSDF
+    # types in the same counts, and glass of every index in _GLASS_IORS (a kernel constant).
+    slots = {g: _tier(len(groups[g]), t) for g, t in _SHAPE_TIERS.items()}
+    bsdf_slots = {k: _tier(kinds[k], t) for k, t in _BSDF_TIERS.items()}
+    used_iors = {_ior(m) for m in mats if m["kind"] == "glass"}
+    bsdf_slots["glass"] = max(bsdf_slots["glass"], kinds["glass"] + len(_GLASS_IORS) - len(used_iors))
+    shapes_total = sum(n for g, n in slots.items() if g != "area_light")
+    bsdf_total = sum(bsdf_slots.values())
+    slots["rectangle"] += max(0, bsdf_total - shapes_total)  # spare BSDFs need shapes to sit on
+    bsdf_slots["diffuse"] += max(0, shapes_total - bsdf_total)  # parked shapes need BSDFs
+    fixed = {"diffuse": {"kind": "diffuse", "rgb": [0.5, 0.5, 0.5]}, "mirror": {"kind": "mirror"},
+             "glossy": {"kind": "glossy", "alpha": 0.2}}
+    spare: list[dict[str, Any]] = [fixed[k] for k in fixed for _ in range(bsdf_slots[k] - kinds[k])]
+    spare += [{"kind": "glass", "ior": n} for n in _GLASS_IORS if n not in used_iors]
+    spare += [{"kind": "glass", "ior": 1.5}] * (bsdf_slots["glass"] - kinds["glass"] - len(_GLASS_IORS) + len(used_iors))
     scene: dict[str, Any] = {"type": "scene"}
-    for group, slots in _SHAPE_SLOTS.items():
-        if len(groups[group]) > slots:
-            raise ValueError(f"scene description: {len(groups[group])} {group} shapes, at most {slots}")
+    for group, n_slots in slots.items():
         scene.update(groups[group])
-        for i in range(len(groups[group]), slots):
-            bsdf = {} if group == "area_light" else _bsdf(spare_mat[spare.pop()], specular_alpha)
+        for i in range(len(groups[group]), n_slots):
+            bsdf = {} if group == "area_light" else _bsdf(spare.pop(), specular_alpha)
             scene[f"parked_{group}{i}"] = _parked(mi, group, i, bsdf)
-    if spare:  # the slot tables above are inconsistent with describe_room
+    if spare:  # the counting above is inconsistent
         raise AssertionError(f"build_scene: {len(spare)} spare BSDFs without a parked shape")
     if lights:
         scene.update(points)
         for i in range(len(points), _POINT_LIGHT_SLOTS):
-            scene[f"parked_point{i}"] = {"type": "point", "position": [float(i), _PARK_Y, 0.0],
+            scene[f"parked_point{i}"] = {"type": "point", "to_world": T(_trs([float(i), _PARK_Y, 0.0], [1, 1, 1]).tolist()),
                                          "intensity": {"type": "rgb", "value": 0.0}, "sampling_weight": 0.0}
     scene.update(extra or {})
     # parallel=False, optimize=False: parallel loading and the merging of identical objects order
     # shapes and emitters differently from run to run,
     # which changes which light a random number picks (same image in expectation, other noise).
-    built = mi.load_dict(scene, parallel=False, optimize=False)
-    _opaque_parameters(mi, built)
-    return built
-
-
-def _opaque_parameters(mi: Any, scene: Any) -> None:
-    """Turn the scene's JIT literals (a point light's position, an emitter's radiance) into buffers,
-    so they are inputs of the compiled kernel rather than constants baked into it."""
-    if mi.variant().startswith("scalar"):
-        return
-    import drjit as dr
-
-    params = mi.traverse(scene)
-    values = [params[k] for k in params.keys()]  # noqa: SIM118  (SceneParameters is not a dict)
-    dr.make_opaque(*[v for v in values if isinstance(v, dr.ArrayBase) and dr.is_jit_v(type(v))])
+    return mi.load_dict(scene, parallel=False, optimize=False)
 
 
 def _frame(center: Any, u: np.ndarray, v: np.ndarray) -> np.ndarray:

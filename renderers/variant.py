@@ -22,6 +22,7 @@ import sys
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from functools import lru_cache
+from pathlib import Path
 
 __all__ = ["CUDA_VARIANT", "LLVM_VARIANT", "SCALAR_VARIANT", "choose_variant", "cuda_libraries_present",
            "cuda_usable", "llvm_usable", "select_variant", "set_thread_count", "single_thread", "use_variant"]
@@ -53,11 +54,90 @@ print("ok")
 _CUDA_LIBS = ("libcuda.so.1", "libnvoptix.so.1")
 
 
+_LIB_DIRS = ("/usr/lib/x86_64-linux-gnu", "/usr/lib/aarch64-linux-gnu", "/usr/lib64", "/usr/lib", "/usr/local/lib",
+             "/usr/lib/llvm-*/lib", "/usr/lib/wsl/lib")
+_LIB_PATTERNS = ("libLLVM*.so*", "libcuda.so*", "libnvoptix.so*")
+
+
+def _probe_key(variant: str) -> str:
+    """What a probe's answer depends on: the variant, Mitsuba's and Dr.Jit's versions, the Python,
+    and every LLVM / CUDA / OptiX library Dr.Jit could load (path, size, modification time)."""
+    import glob
+    import hashlib
+    import json
+
+    import drjit
+    import mitsuba
+
+    dirs = [*_LIB_DIRS, *os.environ.get("LD_LIBRARY_PATH", "").split(os.pathsep)]
+    libs = set()
+    for d in filter(None, dirs):
+        for pat in _LIB_PATTERNS:
+            libs.update(glob.glob(os.path.join(d, pat)))
+    forced = os.environ.get("DRJIT_LIBLLVM_PATH")
+    if forced:
+        libs.add(forced)
+    stats = []
+    for lib in sorted(libs):
+        try:
+            st = os.stat(lib)
+            stats.append([lib, os.path.realpath(lib), st.st_size, st.st_mtime_ns])
+        except OSError:
+            stats.append([lib, None, None, None])
+    key = [variant, mitsuba.__version__, getattr(drjit, "__version__", "?"), sys.executable, sys.version, stats]
+    return hashlib.sha256(json.dumps(key).encode()).hexdigest()
+
+
+def _probe_cache_file() -> Path:
+    root = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(root) / "dtofsim" / "variant-probes.json"
+
+
+def _cached_probe(key: str) -> bool | None:
+    import json
+
+    try:
+        answer = json.loads(_probe_cache_file().read_text()).get(key)
+    except (OSError, ValueError, AttributeError):
+        return None
+    return answer if isinstance(answer, bool) else None
+
+
+def _store_probe(key: str, ok: bool) -> None:
+    import json
+
+    from dtofsim.atomic import atomic_write_text
+
+    path = _probe_cache_file()
+    try:
+        table = json.loads(path.read_text())
+        table = table if isinstance(table, dict) else {}
+    except (OSError, ValueError):
+        table = {}
+    table[key] = ok
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, json.dumps(table, indent=1, sort_keys=True))
+    except OSError as exc:  # a read-only home only costs the next process another probe
+        log.info("variant probe result not cached (%s): %s", path, exc)
+
+
 def _probe(variant: str, env_key: str, timeout_s: float) -> bool:
-    """True when `variant` renders in a child process (cached in `env_key` for child processes)."""
+    """True when `variant` renders in a child process (cached in `env_key` for child processes,
+    and on disk keyed by `_probe_key`, so the next process does not start a child again: the
+    child costs 1–2 s, a noticeable share of a short `generate`). Only successes are stored."""
     cached = os.environ.get(env_key)
     if cached in {"0", "1"}:
         return cached == "1"
+    key = None
+    try:
+        key = _probe_key(variant)
+        known = _cached_probe(key)
+        if known is not None:
+            os.environ[env_key] = "1" if known else "0"
+            return known
+    except ImportError:
+        pass
     try:
         import mitsuba as mi
 
@@ -74,6 +154,8 @@ def _probe(variant: str, env_key: str, timeout_s: float) -> bool:
         log.info("%s variant probe could not run: %s", variant, exc)
         ok = False
     os.environ[env_key] = "1" if ok else "0"
+    if key is not None and ok:  # only successes: a failure may be a timeout on a loaded machine
+        _store_probe(key, ok)
     return ok
 
 

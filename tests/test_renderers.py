@@ -172,3 +172,48 @@ def test_scene_order_is_stable_so_renders_repeat_exactly() -> None:
     first = procedural_frame(seed=3, width=W, height=H, spp=2).rgb
     for _ in range(3):
         assert np.array_equal(procedural_frame(seed=3, width=W, height=H, spp=2).rgb, first)
+
+
+def _render_kernels(desc: dict) -> set[str]:
+    """Hashes of the JIT kernels Dr.Jit launches to render `desc` (AOVs + 2 spp path tracing)."""
+    import drjit as dr
+
+    from dtofsim.renderers.aovs import render_buffers, render_rgb
+    from dtofsim.renderers.frames import procedural_camera
+    from dtofsim.renderers.procedural import build_scene
+
+    scene, camera = build_scene(desc), procedural_camera(desc, 32, 24)
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.kernel_history()  # clears it
+        render_buffers(scene, camera)
+        render_rgb(scene, camera, spp=2, seed=0)
+        return {k["hash"] for k in dr.kernel_history() if k["type"] == dr.KernelType.JIT}
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+
+
+def test_rooms_of_different_structure_share_their_kernels() -> None:
+    """Issue 15 item 4: a room's shapes, BSDFs and lights are laid out in a canonical structure,
+    so a new room reuses the compiled kernels instead of compiling its own (which cost 2–4× the
+    render itself). Rooms 5 and 6 differ in every object's shape and material."""
+    if choose_variant().startswith("scalar"):
+        pytest.skip("scalar variants compile no kernels")
+    a, b = describe_room(5), describe_room(6)
+    assert [o["shape"] for o in a["objects"]] != [o["shape"] for o in b["objects"]]
+    assert _render_kernels(a) == _render_kernels(b)
+
+
+def test_parked_shapes_are_never_seen() -> None:
+    from dtofsim.renderers.aovs import render_buffers
+    from dtofsim.renderers.frames import procedural_camera
+    from dtofsim.renderers.procedural import build_scene
+
+    for seed in (0, 5, 6):
+        desc = describe_room(seed)
+        scene = build_scene(desc)
+        ids = [s.id() for s in scene.shapes()]
+        parked = np.array([i.startswith("parked_") for i in ids])
+        assert parked.any() and len(ids) - parked.sum() >= 6 + len(desc["objects"])
+        hit = render_buffers(scene, procedural_camera(desc, W, H)).shape_index
+        assert (hit >= 0).all() and not parked[hit].any()

@@ -71,3 +71,42 @@ def test_this_machine_picks_a_compiled_variant() -> None:
     assert chosen in mi.variants()
     if not cuda_libraries_present():  # no GPU here: a CPU variant, and no CUDA child was started
         assert not chosen.startswith("cuda_") and cuda_usable() is False
+
+
+def test_probe_answer_is_cached_on_disk(tmp_path, monkeypatch) -> None:
+    """A second process reuses a successful probe instead of starting a child Python again;
+    the key changes with the libraries Dr.Jit could load."""
+    pytest.importorskip("mitsuba")
+    import subprocess
+
+    from dtofsim.renderers import variant as v
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.delenv("DTOFSIM_LLVM_USABLE", raising=False)
+    calls: list[list[str]] = []
+
+    class Done:
+        returncode, stdout, stderr = 0, "ok\n", ""
+
+    def fake_run(cmd, **kw):
+        calls.append(cmd)
+        return Done()
+
+    monkeypatch.setattr(subprocess, "run", fake_run)
+    assert v._probe("llvm_ad_rgb", "DTOFSIM_LLVM_USABLE", 1.0) is True
+    assert len(calls) == 1 and calls[0][-1] == "llvm_ad_rgb"
+    monkeypatch.delenv("DTOFSIM_LLVM_USABLE")  # a fresh process: no environment cache
+    assert v._probe("llvm_ad_rgb", "DTOFSIM_LLVM_USABLE", 1.0) is True
+    assert len(calls) == 1  # answered from the disk cache
+    lib = tmp_path / "libLLVM.so.99"
+    lib.write_bytes(b"x")
+    monkeypatch.setenv("LD_LIBRARY_PATH", str(tmp_path))
+    monkeypatch.delenv("DTOFSIM_LLVM_USABLE")
+    assert v._probe("llvm_ad_rgb", "DTOFSIM_LLVM_USABLE", 1.0) is True
+    assert len(calls) == 2  # another LLVM could be loaded now: probed again
+    Done.returncode = 1  # a failure (a timeout on a loaded machine, say) is not stored
+    (tmp_path / "libLLVM.so.98").write_bytes(b"y")
+    for _ in range(2):
+        monkeypatch.delenv("DTOFSIM_LLVM_USABLE")
+        assert v._probe("llvm_ad_rgb", "DTOFSIM_LLVM_USABLE", 1.0) is False
+    assert len(calls) == 4
