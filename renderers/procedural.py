@@ -394,7 +394,7 @@ def build_scene(desc: dict[str, Any], *, lights: bool = True, extra: dict[str, A
     bsdf_total = sum(bsdf_slots.values())
     slots["rectangle"] += max(0, bsdf_total - shapes_total)  # spare BSDFs need shapes to sit on
     bsdf_slots["diffuse"] += max(0, shapes_total - bsdf_total)  # parked shapes need BSDFs
-    fixed = {"diffuse": {"kind": "diffuse", "rgb": [0.5, 0.5, 0.5]}, "mirror": {"kind": "mirror"},
+    fixed: dict[str, dict[str, Any]] = {"diffuse": {"kind": "diffuse", "rgb": [0.5, 0.5, 0.5]}, "mirror": {"kind": "mirror"},
              "glossy": {"kind": "glossy", "alpha": 0.2}}
     spare: list[dict[str, Any]] = [fixed[k] for k in fixed for _ in range(bsdf_slots[k] - kinds[k])]
     spare += [{"kind": "glass", "ior": n} for n in _GLASS_IORS if n not in used_iors]
