@@ -4,10 +4,45 @@ from __future__ import annotations
 
 import shlex
 import sys
+from typing import Any
 
 import click
 
 from .options import parse_components, parse_resolution
+
+VIEW_MODES = ("fixed", "jitter", "random")
+
+
+def _merge_config(ctx: click.Context, path: str) -> dict[str, Any]:
+    """The options of the job file at `path`, each converted and checked as its flag would be, with
+    the flags given on the command line taking precedence."""
+    from click.core import ParameterSource
+
+    from dtofsim.generate.jobfile import load_job_file
+
+    params = {p.name: p for p in ctx.command.params if isinstance(p, click.Option) and p.name not in (None, "config")}
+    key_of = {name: "out" if name == "out_dir" else name for name in params}
+    try:
+        data = load_job_file(path, set(key_of.values()))
+    except (ValueError, FileNotFoundError) as exc:
+        raise click.UsageError(str(exc)) from exc
+    values = dict(ctx.params)
+    for name, param in params.items():
+        key = key_of[name]
+        if key not in data or ctx.get_parameter_source(name) in (ParameterSource.COMMANDLINE, ParameterSource.ENVIRONMENT):
+            continue
+        raw = data[key]
+        if key == "resolution" and isinstance(raw, list):
+            raw = "x".join(str(v) for v in raw)
+        elif key == "components" and isinstance(raw, list):
+            raw = ",".join(str(v) for v in raw) or "none"
+        if param.is_flag and not isinstance(raw, bool):
+            raise click.UsageError(f"{path}: key {key!r} must be true or false, got {raw!r}")
+        try:
+            values[name] = param.process_value(ctx, raw)
+        except click.BadParameter as exc:
+            raise click.UsageError(f"{path}: key {key!r}: {exc.message}") from exc
+    return values
 
 
 def _command_line(ctx: click.Context) -> str:
@@ -31,12 +66,16 @@ def _command_line(ctx: click.Context) -> str:
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
-@click.option("--sensor", required=True, help="sensor profile: a shipped name (dtofsim sensors list) or a TOML path.")
-@click.option("--source", required=True,
-              help="procedural | synthetic | scene:PATH | a dataset name of datasets.toml.")
-@click.option("--frames", type=int, required=True, help="number of frames to generate.")
-@click.option("--seed", type=int, required=True, help="root seed; frame i uses SeedSequence([seed, i]).")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="output directory (shards + manifest.json).")
+@click.option("--config", "config", type=click.Path(dir_okay=False), default=None,
+              help="job file (TOML) holding any of these options as keys (shard_size = 8, ...), or a shard "
+                   "directory's manifest.json to rerun its stored job; flags given here override it.")
+@click.option("--sensor", default=None, help="sensor profile: a shipped name (dtofsim sensors list) or a TOML path. [required]")
+@click.option("--source", default=None,
+              help="procedural | synthetic | scene:PATH | a dataset name of datasets.toml. [required]")
+@click.option("--frames", type=int, default=None, help="number of frames to generate. [required]")
+@click.option("--seed", type=int, default=None, help="root seed; frame i uses SeedSequence([seed, i]). [required]")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="output directory (shards + manifest.json). [required]")
 @click.option("--resolution", callback=parse_resolution, default=None,
               help="WxH of the frames [default: 640x480 for rendered sources, native for datasets].")
 @click.option("--shard-size", type=int, default=32, show_default=True, help="frames per shard file.")
@@ -53,11 +92,32 @@ def _command_line(ctx: click.Context) -> str:
               default="blosc-lz4", show_default=True, help="HDF5 filter for image-sized datasets.")
 @click.option("--no-histogram", is_flag=True, help="do not store per-zone histograms (zone_hist).")
 @click.option("--spp", type=int, default=None, help="samples per pixel for rendered sources [default: the renderer's].")
+@click.option("--views", type=click.Choice(VIEW_MODES), default="fixed", show_default=True,
+              help="camera of scene:PATH frames: fixed = the scene's own camera; jitter = near it; random = anywhere "
+                   "inside the scene's bounds, looking at geometry, clear of surfaces; seeded per frame.")
+@click.option("--units-to-m", type=float, default=1.0, show_default=True,
+              help="scene:PATH units in metres (0.001 for the mitsuba-data Cornell box, in millimetres).")
 @click.option("--quiet", "-q", is_flag=True, help="no progress output.")
-def generate(sensor, source, frames, seed, out_dir, resolution, shard_size, workers, engine, address, preset,
-             components, datasets_file, resume, compression, no_histogram, spp, quiet) -> None:
-    """Simulate a sensor over a source and write HDF5 shards (docs/SHARDS.md)."""
+def generate(config, sensor, source, frames, seed, out_dir, resolution, shard_size, workers, engine, address, preset,
+             components, datasets_file, resume, compression, no_histogram, spp, views, units_to_m, quiet) -> None:
+    """Simulate a sensor over a source and write HDF5 shards (docs/SHARDS.md); all options may come
+    from a job file (--config, README "Job files")."""
     from dtofsim.generate.job import GenerateSpec, ResumeError, run_generate, summary
+    from dtofsim.generate.jobfile import canonical_command, resolved_job
+
+    ctx = click.get_current_context()
+    resolved_from_file = config is not None
+    if config is not None:
+        values = _merge_config(ctx, config)
+        (sensor, source, frames, seed, out_dir, resolution, shard_size, workers, engine, address, preset, components,
+         datasets_file, resume, compression, no_histogram, spp, views, units_to_m, quiet) = (
+            values[k] for k in ("sensor", "source", "frames", "seed", "out_dir", "resolution", "shard_size", "workers",
+                                "engine", "address", "preset", "components", "datasets_file", "resume", "compression",
+                                "no_histogram", "spp", "views", "units_to_m", "quiet"))
+    for name, value in (("sensor", sensor), ("source", source), ("frames", frames), ("seed", seed), ("out", out_dir)):
+        if value is None:
+            where = f" or as `{name}` in {config}" if config else " (or in a job file given with --config)"
+            raise click.UsageError(f"missing option --{name}: give it on the command line{where}")
 
     if preset is not None and components is not None:
         raise click.UsageError("--preset and --components are exclusive: --components selects the realism "
@@ -68,11 +128,16 @@ def generate(sensor, source, frames, seed, out_dir, resolution, shard_size, work
         spec = GenerateSpec(
             sensor=sensor, source=source, frames=frames, seed=seed, shard_size=shard_size, resolution=resolution,
             preset=preset or "depthor++", components=components, datasets_file=datasets_file,
-            compression=compression, keep_histogram=not no_histogram, spp=spp,
+            compression=compression, keep_histogram=not no_histogram, spp=spp, views=views, units_to_m=units_to_m,
         )
-        command = _command_line(click.get_current_context())
+        job = resolved_job({"sensor": sensor, "source": source, "frames": frames, "seed": seed, "resolution": resolution,
+                            "shard_size": shard_size, "preset": preset, "components": components,
+                            "datasets_file": datasets_file, "compression": compression, "no_histogram": no_histogram,
+                            "spp": spp, "views": views, "units_to_m": units_to_m})
+        # a job-file run records its canonical command, so rerunning the stored job writes the same bytes
+        command = canonical_command(job) if resolved_from_file else _command_line(ctx)
         man = run_generate(spec, out_dir, workers=workers, engine=engine, address=address, resume=resume,
-                           command=command, progress=not quiet)
+                           command=command, progress=not quiet, resolved_job=job)
     except (ValueError, OSError, ResumeError, NotImplementedError) as exc:  # OSError: disk full, unwritable --out
         raise click.ClickException(str(exc)) from exc
     click.echo(summary(man))

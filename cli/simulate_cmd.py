@@ -30,20 +30,33 @@ from .options import parse_components, parse_resolution
 @click.option("--datasets-file", type=click.Path(dir_okay=False), default=None, help="datasets TOML for dataset sources.")
 @click.option("--out", type=click.Path(dir_okay=False), default=None, help="write the Measurement and Frame arrays to this .npz.")
 @click.option("--preview", type=click.Path(dir_okay=False), default=None, help="write a preview panel PNG.")
+@click.option("--units-to-m", type=float, default=1.0, show_default=True,
+              help="scene:PATH units in metres (0.001 for the mitsuba-data Cornell box, in millimetres).")
+@click.option("--views", type=click.Choice(["fixed", "jitter", "random"]), default="fixed", show_default=True,
+              help="camera of a scene:PATH frame: the scene's own, near it, or random inside the scene "
+                   "(drawn from the frame's seed stream, --seed and --index).")
 def simulate(sensor: str, source: str, index: int, seed: int, preset: str, components: tuple[str, ...] | None,
-             resolution: tuple[int, int] | None, datasets_file: str | None, out: str | None, preview: str | None) -> None:
+             resolution: tuple[int, int] | None, datasets_file: str | None, out: str | None, preview: str | None,
+             units_to_m: float, views: str) -> None:
     """Simulate one frame and print what the zones returned, by label."""
     import dtofsim
+    from dtofsim.generate.plausibility import implausible
     from dtofsim.generate.sources import open_source
 
     try:
         profile = dtofsim.load_profile(sensor)
-        src = open_source(source, root_seed=seed, resolution=resolution, datasets_file=datasets_file)
+        if not units_to_m > 0:
+            raise ValueError(f"--units-to-m: expected a positive number of metres per scene unit, got {units_to_m!r}")
+        src = open_source(source, root_seed=seed, resolution=resolution, datasets_file=datasets_file, views=views,
+                          units_to_m=units_to_m)
         frame, _ = src.frame(index)
         m = dtofsim.simulate(frame, profile, seed=seed, sample_id=index, preset=preset, components=components)
     except (ValueError, FileNotFoundError) as exc:
         raise click.ClickException(str(exc)) from None
     click.echo(m.config)
+    why = implausible(frame, m, profile)
+    if why is not None:
+        click.echo(f"warning: {why}", err=True)
     click.echo(f"{profile.rows}×{profile.cols} zones, {int(m.valid.sum())} valid, {int(m.wrong.sum())} wrong values")
     codes, counts = np.unique(m.label, return_counts=True)
     for code, n in zip(codes, counts, strict=True):

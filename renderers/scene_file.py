@@ -27,6 +27,7 @@ from dtofsim.frame import Frame
 from .camera import Camera, camera_from_scene
 from .frames import _check_size, frame_from_scene
 from .variant import use_variant
+from .views import sample_view
 
 __all__ = ["PreparedXML", "load_scene_file", "prepare_xml", "render_scene"]
 
@@ -198,11 +199,12 @@ def load_scene_file(path: str | Path, *, drop_emitters: bool = False, extra_xml:
 
 def render_scene(path: str | Path, width: int = 640, height: int = 480, spp: int = 16, *,
                  seed: int = 0, units_to_m: float = 1.0, max_depth: int = 8, sensor_index: int = 0,
-                 variant: str | None = None) -> Frame:
-    """A Frame of a Mitsuba 3 XML scene seen by its own camera, at `width`×`height` pixels.
+                 variant: str | None = None, views: str = "fixed", view_seed: int = 0) -> Frame:
+    """A Frame of a Mitsuba 3 XML scene at `width`×`height` pixels, seen by its own camera
+    (`views="fixed"`) or by a pose drawn from `view_seed` (`"jitter"`, `"random"`: `views.sample_view`).
 
     `units_to_m` scales the scene's units to metres (see the module docstring). The horizontal
-    field of view of the scene's camera is kept; clip planes and pose are the scene's.
+    field of view and the clip planes of the scene's camera are kept; so is its pose when fixed.
     """
     _check_size(width, height, spp)
     if not units_to_m > 0:
@@ -210,7 +212,10 @@ def render_scene(path: str | Path, width: int = 640, height: int = 480, spp: int
     use_variant(variant)
     scene, prepared = load_scene_file(path)
     camera: Camera = camera_from_scene(scene, width, height, sensor_index=sensor_index)
+    camera = sample_view(scene, camera, views, view_seed, where=str(path))
     desc = {"kind": "file", "path": str(prepared.path), "units_to_m": float(units_to_m),
             "sensor_index": int(sensor_index), "replaced": prepared.replaced}
+    if views != "fixed":
+        desc.update(views=views, view_seed=int(view_seed))
     return frame_from_scene(scene, camera, spp=spp, seed=seed, units_to_m=units_to_m,
                             source=f"mitsuba:{prepared.path}", description=desc, max_depth=max_depth)

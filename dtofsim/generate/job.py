@@ -43,7 +43,7 @@ from ..shards.manifest import (
 from ..shards.reader import format_components
 from ..shards.schema import DEFAULT_COMPRESSION, SCHEMA_VERSION, compression_kwargs
 from ..shards.writer import ShardWriter, frame_record
-from .plausibility import implausible, warn_once, warned
+from .plausibility import implausible, warn_once, warned, warned_set
 from .sources import open_source
 
 __all__ = ["GenerateSpec", "Progress", "ResumeError", "run_generate", "write_shard"]
@@ -75,6 +75,8 @@ class GenerateSpec:
     spp: int | None = None
     physics: str = "gt"  # "transient": zones from rendered per-zone transients (procedural / scene sources)
     transient_spp: int = 1024  # samples per zone of the transient render (physics="transient")
+    views: str = "fixed"  # scene:PATH cameras: fixed | jitter | random (renderers.camera.sample_view)
+    units_to_m: float = 1.0  # scene:PATH units in metres
 
     def __post_init__(self) -> None:
         for name in ("frames", "shard_size"):
@@ -98,6 +100,10 @@ class GenerateSpec:
                              f"scene:PATH, got {self.source!r}")
         if isinstance(self.transient_spp, bool) or not isinstance(self.transient_spp, int) or self.transient_spp < 1:
             raise ValueError(f"--transient-spp: expected a positive integer, got {self.transient_spp!r}")
+        if self.views not in ("fixed", "jitter", "random"):
+            raise ValueError(f"--views: expected fixed, jitter or random, got {self.views!r}")
+        if isinstance(self.units_to_m, bool) or not isinstance(self.units_to_m, (int, float)) or not self.units_to_m > 0:
+            raise ValueError(f"--units-to-m: expected a positive number of metres per scene unit, got {self.units_to_m!r}")
 
     @property
     def num_shards(self) -> int:
@@ -114,6 +120,9 @@ class GenerateSpec:
         d = asdict(self)
         if self.physics == "gt":  # job ids of ground-truth-physics jobs stay what they were
             del d["physics"], d["transient_spp"]
+        for key, default in (("views", "fixed"), ("units_to_m", 1.0)):
+            if d[key] == default:  # left out at their defaults: jobs from before these options keep their id
+                del d[key]
         d["resolution"] = list(self.resolution) if self.resolution else None
         d["components"] = list(self.components) if self.components is not None else None
         if self.datasets_file is not None:
@@ -151,7 +160,8 @@ def _context(spec: GenerateSpec) -> tuple[Any, Any]:
 
         profile = load_profile(spec.sensor)
         source = open_source(spec.source, root_seed=spec.seed, resolution=spec.resolution,
-                             datasets_file=spec.datasets_file, spp=spec.spp)
+                             datasets_file=spec.datasets_file, spp=spec.spp, views=spec.views,
+                             units_to_m=spec.units_to_m)
         _CONTEXT.clear()
         _CONTEXT[spec] = (profile, source)
     return _CONTEXT[spec]
@@ -201,7 +211,7 @@ def write_shard(spec: GenerateSpec, out_dir: str | Path, index: int, command: st
             if not warned(attrs["job_id"]):
                 why = implausible(frame, m, profile)
                 if why is not None:
-                    warn_once(attrs["job_id"], f"frame {i}: {why} [said once per job]")
+                    _warn(attrs["job_id"], f"frame {i}: {why} [said once per job]")
             writer.add(frame_record(frame, m, frame_index=i, frame_seed=frame_seed))
             if on_frame is not None:
                 on_frame(1)
@@ -250,6 +260,16 @@ def _limit_renderer_threads() -> None:
 def _report(n: int) -> None:
     if _PROGRESS_QUEUE is not None:
         _PROGRESS_QUEUE.put(n)
+
+
+def _warn(key: str, message: str) -> None:
+    """A pool worker sends its warning to the main process, which says it once per job."""
+    if _PROGRESS_QUEUE is not None:
+        if not warned(key):
+            warned_set(key)
+            _PROGRESS_QUEUE.put((key, message))
+    else:
+        warn_once(key, message)
 
 
 def _pool_task(spec: GenerateSpec, out_dir: str, index: int, command: str) -> ShardRecord:
@@ -352,8 +372,10 @@ def _check_source_length(spec: GenerateSpec) -> None:
 
 def run_generate(spec: GenerateSpec, out_dir: str | Path, *, workers: int = 1, engine: str = "local",
                  address: str | None = None, resume: bool = False, command: str | None = None,
-                 progress: bool = True) -> Manifest:
-    """Write every missing shard of `spec` into `out_dir`; returns the final manifest."""
+                 progress: bool = True, resolved_job: dict[str, Any] | None = None) -> Manifest:
+    """Write every missing shard of `spec` into `out_dir`; returns the final manifest.
+
+    `resolved_job` (the CLI's every content option, dtofsim.generate.jobfile) is stored in the manifest."""
     if engine not in ("local", "ray"):
         raise ValueError(f"--engine: expected 'local' or 'ray', got {engine!r}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
@@ -367,7 +389,7 @@ def run_generate(spec: GenerateSpec, out_dir: str | Path, *, workers: int = 1, e
     _make_dir(out)
     try:
         with directory_lock(out, command):
-            return _run_locked(spec, out, workers, engine, address, resume, command, progress)
+            return _run_locked(spec, out, workers, engine, address, resume, command, progress, resolved_job)
     except PermissionError as err:
         raise OutputError(f"--out {out}: cannot write {err.filename or out} ({err.strerror})") from err
     except OSError as err:
@@ -424,8 +446,12 @@ def _check_resources(spec: GenerateSpec, out: Path, workers: int, resume: bool) 
 
 
 def _run_locked(spec: GenerateSpec, out: Path, workers: int, engine: str, address: str | None, resume: bool,
-                command: str, progress: bool) -> Manifest:
+                command: str, progress: bool, resolved_job: dict[str, Any] | None = None) -> Manifest:
     man, todo = _prepare(spec, out, resume, command)
+    if resolved_job is not None and man.resolved_job != resolved_job:
+        man.resolved_job = resolved_job
+        with translate_enospc(out / MANIFEST_NAME):
+            man.save(out)
     bar = Progress(spec.frames, initial=man.frames_done, enabled=progress)
 
     def done(rec: ShardRecord) -> None:
@@ -471,9 +497,13 @@ def _run_pool(spec: GenerateSpec, out: Path, todo: list[int], command: str, work
 def _drain(q: Any, bar: Progress) -> None:
     while True:
         try:
-            bar.update(q.get_nowait())
+            item = q.get_nowait()
         except queue.Empty:
             return
+        if isinstance(item, tuple):  # (job id, warning) from a worker
+            warn_once(*item)
+        else:
+            bar.update(item)
 
 
 def _ray_task(spec: GenerateSpec, out_dir: str, index: int, command: str) -> ShardRecord:

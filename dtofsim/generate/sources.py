@@ -2,8 +2,10 @@
 
 `--source` forms:
 - `procedural`: frame i is `dtofsim.renderers.procedural_frame(seed=source_seed(root, i), ...)`.
-- `scene:PATH`: every frame renders the scene file at PATH (`dtofsim.renderers.render_scene`);
-  frames differ only in their simulated dToF draws. Rendered once per process.
+- `scene:PATH`: the scene file at PATH (`dtofsim.renderers.render_scene`) in `units_to_m` metres
+  per unit. `views="fixed"`: every frame is the scene's own camera (frames differ only in their
+  simulated dToF draws; rendered once per process); `"jitter"`/`"random"`: frame i is seen from a
+  pose drawn from its source seed (`dtofsim.renderers.views`), path-traced with that seed.
 - `synthetic`: random box rooms with boxes in them, ray-cast analytically with numpy (no
   renderer; milliseconds per frame). For tests, benchmarks and pipelines without Mitsuba.
 - anything else: a dataset entry of `datasets.toml` (`dtofsim.datasets.open(name, datasets_file)`),
@@ -76,20 +78,30 @@ class SceneSource:
     resolution: tuple[int, int]
     spp: int | None = None
     length: int | None = None
+    root_seed: int = 0
+    views: str = "fixed"
+    units_to_m: float = 1.0
 
     @property
     def spec(self) -> str:
         return f"scene:{self.path}"
 
     def frame(self, index: int) -> tuple[Frame, int]:
-        return _render_scene_cached(str(self.path), self.resolution, self.spp), 0
+        if self.views == "fixed":
+            return _render_scene_cached(str(self.path), self.resolution, self.spp, self.units_to_m), 0
+        seed = source_seed(self.root_seed, index)
+        w, h = self.resolution
+        kwargs: dict[str, Any] = {} if self.spp is None else {"spp": self.spp}
+        frame = _renderers().render_scene(self.path, w, h, seed=seed, units_to_m=self.units_to_m,
+                                          views=self.views, view_seed=seed, **kwargs)
+        return frame, seed
 
 
 @functools.lru_cache(maxsize=4)
-def _render_scene_cached(path: str, resolution: tuple[int, int], spp: int | None) -> Frame:
+def _render_scene_cached(path: str, resolution: tuple[int, int], spp: int | None, units_to_m: float = 1.0) -> Frame:
     w, h = resolution
     kwargs: dict[str, Any] = {} if spp is None else {"spp": spp}
-    return _renderers().render_scene(path, w, h, **kwargs)
+    return _renderers().render_scene(path, w, h, units_to_m=units_to_m, **kwargs)
 
 
 @dataclass
@@ -137,11 +149,17 @@ def open_source(
     resolution: tuple[int, int] | None = None,
     datasets_file: str | None = None,
     spp: int | None = None,
+    views: str = "fixed",
+    units_to_m: float = 1.0,
 ) -> FrameSource:
-    """Resolve a `--source` string (see the module docstring)."""
+    """Resolve a `--source` string (see the module docstring). `views` and `units_to_m` apply to
+    `scene:PATH` sources only."""
     if not spec:
         raise ValueError("--source: empty; expected procedural, synthetic, scene:PATH or a dataset name")
     res = tuple(resolution) if resolution is not None else None
+    if not spec.startswith("scene:") and (views != "fixed" or units_to_m != 1.0):
+        opt = "--views" if views != "fixed" else "--units-to-m"
+        raise ValueError(f"{opt} applies to scene:PATH sources only, not --source {spec}")
     if spec == "procedural":
         return ProceduralSource(root_seed, res or DEFAULT_RESOLUTION, spp)
     if spec == "synthetic":
@@ -150,7 +168,8 @@ def open_source(
         path = Path(spec[len("scene:"):]).expanduser()
         if not path.is_file():
             raise FileNotFoundError(f"--source {spec}: scene file {path} does not exist")
-        return SceneSource(path.resolve(), res or DEFAULT_RESOLUTION, spp)
+        return SceneSource(path.resolve(), res or DEFAULT_RESOLUTION, spp, root_seed=root_seed, views=views,
+                           units_to_m=units_to_m)
     return DatasetSource(spec, datasets_file, res)
 
 

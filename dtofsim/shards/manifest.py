@@ -118,6 +118,7 @@ class Manifest:
     shard_size: int
     shards: dict[str, ShardRecord] = field(default_factory=dict)
     commands: list[str] = field(default_factory=list)  # every command that wrote here
+    resolved_job: dict[str, Any] | None = None  # every content option, paths absolute (generate --config)
 
     @property
     def job_id(self) -> str:
@@ -151,6 +152,7 @@ class Manifest:
             "complete": self.complete,
             "frames_done": self.frames_done,
             "commands": self.commands,
+            **({"resolved_job": self.resolved_job} if self.resolved_job is not None else {}),
             "shards": {name: asdict(rec) for name, rec in sorted(self.shards.items())},
         }
         return json.dumps(data, indent=2, sort_keys=True) + "\n"
@@ -206,8 +208,11 @@ class Manifest:
                 shards[name] = parse_record(name, rec)
             except ValueError as err:
                 problems.append(str(err))
+        resolved = data.get("resolved_job")
+        if resolved is not None and not isinstance(resolved, dict):
+            raise ValueError(f"{path}: field 'resolved_job' is {resolved!r}, expected an object")
         man = cls(job=data["job"], frames_total=data["frames_total"], shard_size=data["shard_size"],
-                  shards=shards, commands=list(commands))
+                  shards=shards, commands=list(commands), resolved_job=resolved)
         if data.get("job_id") != man.job_id:
             raise ValueError(f"{path}: field 'job_id' {data.get('job_id')!r} does not match its 'job' (edited by hand?)")
         return man, problems
