@@ -13,19 +13,21 @@ from __future__ import annotations
 import bisect
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import Dataset, Sampler
+from torch.utils.data import default_collate as _default_collate
 
+from .labels import OUTSIDE_FOV
 from .measurement import sparse_map
 from .shards.manifest import Manifest
 from .shards.reader import attrs_dict, open_shard, parse_components, read_frame, to_frame
 
-__all__ = ["ShardDataset", "epoch_seed"]
+__all__ = ["ShardDataset", "SensorBatchSampler", "collate_mixed", "epoch_seed"]
 
 ZONE_KEYS = ("zone_depth", "zone_valid", "zone_label", "zone_uv")
 
@@ -187,3 +189,106 @@ class ShardDataset(Dataset):
                 self.close()
         except Exception:
             pass
+
+
+# ---------------------------------------------------------------------------------------------
+# batches from several sensors
+# ---------------------------------------------------------------------------------------------
+
+# Padding of a zone grid, per key: what "no zone here" reads as (NaN depth and position, not
+# valid, labelled outside the field of view).
+_ZONE_PAD: dict[str, Any] = {"zone_depth": float("nan"), "zone_valid": False, "zone_label": OUTSIDE_FOV,
+                             "zone_uv": float("nan")}
+
+
+def collate_mixed(items: Sequence[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    """Batch `ShardDataset` items whose zone grids differ (several sensors in one batch).
+
+    The zone arrays ("zone_depth", "zone_valid", "zone_label", "zone_uv") are padded at the
+    bottom and right to the largest R×C in the batch: padded cells are NaN depth and position,
+    not valid, and labelled `OUTSIDE_FOV`, so code that reads only valid zones needs no change.
+    Two keys are added: "zone_mask" (B, R, C) bool, True on a sensor's real zones, and
+    "zone_shape" (B, 2) int64, each item's own (R, C). Everything else is stacked as
+    `default_collate` does; pixel arrays ("rgb", "depth", "sparse", "mde_inv") must share H×W
+    (generate every sensor's shards at one `--resolution`). Use it as
+    `DataLoader(ConcatDataset([ShardDataset(a), ShardDataset(b)]), collate_fn=collate_mixed)`,
+    or batch per sensor with `SensorBatchSampler` and keep the default collate.
+    """
+    if not items:
+        raise ValueError("collate_mixed: empty batch")
+    keys = set(items[0])
+    for i, it in enumerate(items):
+        if set(it) != keys:
+            raise ValueError(f"collate_mixed: item {i} has keys {sorted(it)}, item 0 has {sorted(keys)} "
+                             "(mix shards with and without mde_inv?)")
+    sizes = [tuple(it["rgb"].shape[-2:]) for it in items if "rgb" in it]
+    if len(set(sizes)) > 1:
+        raise ValueError(f"collate_mixed: images of different sizes in one batch (H, W: {sorted(set(sizes))}); "
+                         "generate every sensor at one --resolution")
+    zone_keys = [k for k in ZONE_KEYS if k in keys]
+    batch = _default_collate([{k: v for k, v in it.items() if k not in zone_keys} for it in items])
+    if not zone_keys:
+        return batch
+    shapes = [tuple(it[zone_keys[0]].shape[:2]) for it in items]
+    rows, cols = max(r for r, _ in shapes), max(c for _, c in shapes)
+    for key in zone_keys:
+        first = items[0][key]
+        out = torch.full((len(items), rows, cols, *first.shape[2:]), _ZONE_PAD[key], dtype=first.dtype)
+        for b, it in enumerate(items):
+            r, c = it[key].shape[:2]
+            if (r, c) != shapes[b]:
+                raise ValueError(f"collate_mixed: item {b}: {key} is {r}x{c}, {zone_keys[0]} {shapes[b]}")
+            out[b, :r, :c] = it[key]
+        batch[key] = out
+    mask = torch.zeros((len(items), rows, cols), dtype=torch.bool)
+    for b, (r, c) in enumerate(shapes):
+        mask[b, :r, :c] = True
+    batch["zone_mask"] = mask
+    batch["zone_shape"] = torch.tensor(shapes, dtype=torch.int64)
+    return batch
+
+
+class SensorBatchSampler(Sampler[list[int]]):
+    """Batches that never mix sensors, over `ConcatDataset(datasets)` indices.
+
+    `lengths` are the lengths of the concatenated datasets, in order (one per sensor, or per
+    shard directory). Each batch holds indices of one dataset only, so the default collate
+    works and zone grids stay unpadded; batches of all datasets are interleaved in a seeded
+    order (`set_epoch` draws a new one: `numpy.random.Generator(SeedSequence([seed, epoch]))`).
+    """
+
+    def __init__(self, lengths: Sequence[int], batch_size: int, *, shuffle: bool = True, seed: int = 0,
+                 drop_last: bool = False) -> None:
+        if batch_size < 1:
+            raise ValueError(f"SensorBatchSampler: batch_size must be >= 1, got {batch_size}")
+        if not lengths or any(n < 0 for n in lengths):
+            raise ValueError(f"SensorBatchSampler: lengths must be non-negative and not empty, got {list(lengths)}")
+        self.lengths, self.batch_size = [int(n) for n in lengths], int(batch_size)
+        self.shuffle, self.seed, self.drop_last, self.epoch = shuffle, int(seed), drop_last, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def _batches(self) -> list[list[int]]:
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, self.epoch]))
+        batches: list[list[int]] = []
+        start = 0
+        for n in self.lengths:
+            idx = np.arange(start, start + n)
+            if self.shuffle:
+                idx = rng.permutation(idx)
+            for b in range(0, n, self.batch_size):
+                chunk = idx[b:b + self.batch_size]
+                if len(chunk) == self.batch_size or not self.drop_last:
+                    batches.append(chunk.tolist())
+            start += n
+        if self.shuffle:
+            batches = [batches[i] for i in rng.permutation(len(batches))]
+        return batches
+
+    def __iter__(self) -> Iterator[list[int]]:
+        return iter(self._batches())
+
+    def __len__(self) -> int:
+        full = sum(n // self.batch_size for n in self.lengths)
+        return full if self.drop_last else full + sum(1 for n in self.lengths if n % self.batch_size)
