@@ -180,7 +180,12 @@ def test_end_to_end_writes_every_output(ablation) -> None:
     header = md.splitlines()
     assert any(line.startswith("| Variant | Training simulation | δ1 ↑ | δ2 ↑ | Rel ↓ | RMSE ↓ | log10 ↓ | EWMAE ↓")
                for line in header)
+    # each run keeps its per-frame test metrics; the report pairs them with Standard's
+    per_frame = json.loads((out / "runs" / "w-o-sr" / "seed-0" / "test_per_frame.json").read_text())
+    assert per_frame["test_frames"] == 3 and len(per_frame["metrics"]["rmse"]) == 3
+    assert "Paired differences from 'Standard'" in md and "| w/o SR | " in md
     doc = json.loads((out / "results.json").read_text())
+    assert [r["metric"] for r in doc["paired"]["rows"]] == ["rmse", "d1", "rel", "ewmae"]
     assert doc["summary"]["Standard"]["rmse"]["n"] == 1
     assert doc["summary"]["Standard"]["rmse"]["mean"] == pytest.approx(float(rows[0]["rmse"]), rel=1e-5)
 
@@ -338,3 +343,148 @@ def test_online_simulation_shares_one_gt_set(tmp_path: Path) -> None:
     zb = np.stack([b[i]["zone_valid"].numpy() for i in range(len(b))])
     assert (za != zb).any()  # SR removes or corrupts regions: the variants see different zones
     assert "zones re-simulated online from shared GT" in (tmp_path / "out" / "results.md").read_text()
+
+
+# ---------------------------------------------------------------------------------------------
+# transient test set, paired differences
+# ---------------------------------------------------------------------------------------------
+
+
+def test_transient_test_physics_is_parsed_and_checked() -> None:
+    from dtofsim.ablation.shards import test_spec
+
+    cfg = parse_config(_doc(test__source="procedural", test__physics="transient", test__transient_spp=64), "x.toml")
+    assert cfg.test.physics == "transient" and cfg.test.transient_spp == 64
+    assert "transient physics (64 spp)" in cfg.test.sim_label()
+    spec = test_spec(cfg)
+    assert spec is not None and spec.physics == "transient" and spec.transient_spp == 64
+    with pytest.raises(ConfigError, match="test.physics = 'transient' renders the scene.*'synthetic'"):
+        parse_config(_doc(test__physics="transient"), "x.toml")
+    with pytest.raises(ConfigError, match="test.physics"):
+        parse_config(_doc(test__physics="photon"), "x.toml")
+
+
+def test_report_warns_only_when_a_variant_trains_on_the_test_simulation() -> None:
+    from dtofsim.ablation.report import header_lines
+
+    _, warnings = header_lines(parse_config(_doc(), "x.toml"))  # test = Standard's own simulation
+    assert any("'Standard' trains on the test simulation" in w for w in warnings)
+    cfg = parse_config(_doc(test__source="procedural", test__physics="transient"), "x.toml")
+    _, warnings = header_lines(cfg)  # same preset and components, but rendered transients: no variant has them
+    assert not any("trains on the test simulation" in w for w in warnings)
+    assert any("rendered transients" in w for w in warnings)
+
+
+@pytest.mark.parametrize("name", ["quick.toml", "paper.toml"])
+def test_shipped_configs_test_on_transient_renders(name: str) -> None:
+    cfg = load_config(REPO / "ablations" / name)
+    assert cfg.test.kind == "generated" and cfg.test.source == "procedural" and cfg.test.physics == "transient"
+    assert cfg.train_source != cfg.test.source
+
+
+def test_ground_truth_physics_keeps_job_ids() -> None:
+    from dtofsim.generate.job import GenerateSpec
+    from dtofsim.profile import load_profile
+
+    prof = load_profile("vl53l5cx")
+    gt = GenerateSpec(sensor="vl53l5cx", source="procedural", frames=2, seed=0)
+    assert "physics" not in gt.job(prof)  # shard folders made before the option are reused
+    tr = GenerateSpec(sensor="vl53l5cx", source="procedural", frames=2, seed=0, physics="transient")
+    assert tr.job(prof)["physics"] == "transient"
+    with pytest.raises(ValueError, match="--physics transient.*synthetic"):
+        GenerateSpec(sensor="vl53l5cx", source="synthetic", frames=2, seed=0, physics="transient")
+    with pytest.raises(ValueError, match="--physics"):
+        GenerateSpec(sensor="vl53l5cx", source="procedural", frames=2, seed=0, physics="photons")
+
+
+def _per_frame(values: dict[str, list[list[float]]]) -> dict:
+    """{variant: [[rmse of frame f for seed s] for s]} → the report's per-frame layout."""
+    return {name: {s: {"rmse": rows[s], "d1": rows[s], "rel": rows[s], "ewmae": rows[s]}
+                   for s in range(len(rows))} for name, rows in values.items()}
+
+
+def test_paired_differences_separate_a_constant_offset_only() -> None:
+    import numpy as np
+
+    from dtofsim.ablation.report import paired_differences
+
+    rng = np.random.default_rng(0)
+    base = rng.uniform(0.3, 0.9, (3, 40))  # frames differ a lot: unpaired spreads would hide 0.02
+    noise = rng.normal(0.0, 0.05, (3, 40))
+    noise -= noise.mean()  # exactly zero mean
+    per = _per_frame({"Standard": base.tolist(), "Worse": (base + 0.02).tolist(), "Same": (base + noise).tolist()})
+    rows = {r["variant"]: r for r in paired_differences(per, ["Standard", "Worse", "Same"], "Standard")
+            if r["metric"] == "rmse"}
+    assert rows["Worse"]["mean"] == pytest.approx(0.02) and rows["Worse"]["excludes_zero"]
+    assert rows["Worse"]["lo"] == pytest.approx(0.02) and rows["Worse"]["frames"] == 40
+    assert rows["Same"]["lo"] < 0 < rows["Same"]["hi"] and not rows["Same"]["excludes_zero"]
+    again = paired_differences(per, ["Standard", "Worse", "Same"], "Standard")
+    assert [r for r in again if r["metric"] == "rmse"] == list(rows.values())  # seeded: same interval
+    per["Same"][1]["rmse"] = per["Same"][1]["rmse"][:10]
+    with pytest.raises(ValueError, match="share one test set"):
+        paired_differences(per, ["Standard", "Same"], "Standard")
+
+
+def test_paired_bootstrap_matches_a_plain_resampling_loop() -> None:
+    import numpy as np
+
+    from dtofsim.ablation.report import paired_bootstrap
+
+    d = np.random.default_rng(1).normal(0.01, 0.05, (3, 25))
+    lo, hi = paired_bootstrap(d, np.random.default_rng(7), samples=600)
+    rng = np.random.default_rng(7)  # the same draws, one sample at a time
+    means = []
+    for start in range(0, 600, 512):
+        b = min(512, 600 - start)
+        ws = rng.multinomial(3, np.full(3, 1 / 3), size=b)
+        wf = rng.multinomial(25, np.full(25, 1 / 25), size=b)
+        for k in range(b):
+            pick = d[np.repeat(np.arange(3), ws[k])][:, np.repeat(np.arange(25), wf[k])]
+            means.append(pick.mean())
+    np.testing.assert_allclose((lo, hi), np.quantile(means, [0.025, 0.975]), rtol=1e-12)
+    with pytest.raises(ValueError, match="finite"):
+        paired_bootstrap(np.array([[np.nan]]), np.random.default_rng(0))
+
+
+def test_report_marks_rows_whose_interval_excludes_zero(tmp_path: Path) -> None:
+    import numpy as np
+
+    from dtofsim.ablation.report import write_report
+
+    cfg = parse_config({**_doc(), "seeds": [0, 1]}, "x.toml")
+    base = np.random.default_rng(2).uniform(0.3, 0.9, (2, 12))
+    per = _per_frame({"Standard": base.tolist(), "w/o SR": (base + 0.05).tolist()})
+    runs = [{"variant": v, "seed": s, "metrics": {k: float(np.mean(per[v][s]["rmse"])) for k in
+                                                   ("d1", "d2", "d3", "rel", "rmse", "log10", "silog", "ewmae")}}
+            for v in ("Standard", "w/o SR") for s in (0, 1)]
+    files, _ = write_report(cfg, tmp_path, runs, {}, test_rec={"job_id": "x"}, timing={}, per_frame=per)
+    md = files["md"].read_text()
+    assert "| w/o SR † | " in md and "| Standard † |" not in md
+    assert "+0.0500 [+0.0500, +0.0500]*" in md
+    assert "RMSE separates from Standard: w/o SR." in md
+    assert files["png"].read_bytes()[:4] == b"\x89PNG"
+
+
+def test_transient_test_shards_come_from_rendered_transients(tmp_path: Path) -> None:
+    import h5py
+    import numpy as np
+
+    from dtofsim.generate.job import GenerateSpec, run_generate
+    from dtofsim.renderers import llvm_usable
+
+    if not llvm_usable():
+        pytest.skip("transient rendering needs llvm_ad_rgb (no usable LLVM)")
+    common = dict(sensor="vl53l5cx", source="procedural", frames=1, seed=1000, resolution=(64, 48), spp=4,
+                  preset="physical", keep_histogram=False)
+    zones = {}
+    for physics in ("gt", "transient"):
+        spec = GenerateSpec(**common, physics=physics, transient_spp=64)  # type: ignore[arg-type]
+        man = run_generate(spec, tmp_path / physics, progress=False)
+        assert man.job.get("physics", "gt") == physics
+        with h5py.File(tmp_path / physics / "shard-00000.h5", "r") as f:
+            zones[physics] = np.asarray(f["zone_depth"][0])
+            rgb = np.asarray(f["rgb"][0])
+        zones[physics + "-rgb"] = rgb
+    np.testing.assert_array_equal(zones["gt-rgb"], zones["transient-rgb"])  # same frame, other physics
+    assert np.isfinite(zones["transient"]).any()
+    assert not np.array_equal(zones["gt"], zones["transient"], equal_nan=True)

@@ -15,7 +15,10 @@ Sections (every key is checked; an unknown key is an error naming the file and t
                            read: ~1/8 the disk for the paper's 8 variants, costs CPU per item)
     [test]      kind = "generated" | "dataset"
                 generated: source, frames, resolution (default: train.resolution), seed, preset,
-                           components, shard_size, spp
+                           components, shard_size, spp, physics = "gt" | "transient",
+                           transient_spp (physics "transient": zones from per-zone transients
+                           rendered with mirrors and glass bouncing light, a simulation no
+                           variant trains on; needs source procedural or scene:PATH)
                 dataset:   dataset (a datasets.toml name), measurements = "simulate" | "recorded",
                            frames (optional cap), resolution, seed, preset, components, sensor
     [model]     config (tiny | small | large), prior (none | synthetic | shard)
@@ -85,13 +88,18 @@ class TestSet:
     sensor: str
     shard_size: int
     spp: int | None = None
+    physics: str = "gt"  # "transient": zones from rendered transients (multipath), see module doc
+    transient_spp: int = 1024
 
     @property
     def recorded(self) -> bool:
         return self.preset == "recorded"
 
     def sim_label(self) -> str:
-        return "recorded real-sensor zones" if self.recorded else sim_label(self.preset, self.components)
+        if self.recorded:
+            return "recorded real-sensor zones"
+        label = sim_label(self.preset, self.components)
+        return label + (f", transient physics ({self.transient_spp} spp)" if self.physics == "transient" else "")
 
 
 @dataclass(frozen=True)
@@ -369,6 +377,11 @@ def _test(path: Path, table: Any, sensor: str) -> TestSet:
     shard_size = ts.integer("shard_size", 32, minimum=1)
     spp = ts.integer("spp", None, minimum=1)
     test_sensor = ts.get("sensor", (str,), sensor)
+    physics = ts.choice("physics", ("gt", "transient"), "gt") if kind == "generated" else "gt"
+    transient_spp = ts.integer("transient_spp", 1024, minimum=1)
+    if physics == "transient" and not (source == "procedural" or source.startswith("scene:")):
+        raise ConfigError(f"{path}: test.physics = 'transient' renders the scene, so test.source must be "
+                          f"procedural or scene:PATH, got {source!r}")
     if measurements == "recorded":
         preset = "recorded"
         if "preset" in ts.table or "components" in ts.table:
@@ -383,7 +396,8 @@ def _test(path: Path, table: Any, sensor: str) -> TestSet:
     if test_sensor != sensor:
         _check_sensor(path, "test.sensor", test_sensor)
     return TestSet(kind=kind, source=source, frames=frames, resolution=resolution, seed=seed, preset=preset,
-                   components=components, sensor=test_sensor, shard_size=shard_size, spp=spp)
+                   components=components, sensor=test_sensor, shard_size=shard_size, spp=spp, physics=physics,
+                   transient_spp=transient_spp)
 
 
 def _variants(path: Path, table: Any) -> tuple[Variant, ...]:

@@ -1,6 +1,12 @@
 """The ablation table: results.csv (one row per run), results.json (everything), results.md (the
 paper's layout, mean ± std over seeds) and results.png (bar plot).
 
+Which rows differ from the reference (the first variant, "Standard") is judged on *paired*
+differences: for every seed s and test frame f, d[s, f] = metric(row) − metric(reference), both
+trained with seed s and scored on frame f. The mean of d has a 95 % percentile bootstrap interval
+that resamples seeds and frames with replacement (`paired_bootstrap`: seeded, vectorised); a row
+whose RMSE interval excludes 0 is marked † in results.md and filled red in the plot.
+
 The header states the training simulations and the test simulation side by side, and warns
 loudly when a variant trains on the test simulation itself or on another sensor profile: both
 change what a row measures, and both are easy to miss.
@@ -20,12 +26,16 @@ import numpy as np
 from ..atomic import atomic_output, atomic_write_text
 from .config import AblationConfig
 
-__all__ = ["PAPER_ZJU_L5", "TABLE_COLUMNS", "header_lines", "summarise", "write_report"]
+__all__ = ["PAIRED_KEYS", "PAPER_ZJU_L5", "TABLE_COLUMNS", "header_lines", "paired_bootstrap", "paired_differences",
+           "summarise", "write_report"]
 
 METRIC_KEYS = ("d1", "d2", "d3", "rel", "rmse", "log10", "silog", "ewmae")
 TABLE_COLUMNS = (("d1", "δ1 ↑"), ("d2", "δ2 ↑"), ("rel", "Rel ↓"), ("rmse", "RMSE ↓"), ("log10", "log10 ↓"),
                  ("ewmae", "EWMAE ↓"))
 HIGHER_BETTER = {"d1", "d2", "d3"}
+PAIRED_KEYS = (("rmse", "Δ RMSE (m)"), ("d1", "Δ δ1"), ("rel", "Δ Rel"), ("ewmae", "Δ EWMAE"))
+BOOTSTRAP_SAMPLES = 4000
+BOOTSTRAP_SEED = 0
 
 PAPER_ZJU_L5: dict[str, dict[str, float]] = {
     "Standard": {"d1": 0.933, "d2": 0.972, "rel": 0.075, "rmse": 0.350, "log10": 0.034},
@@ -59,6 +69,64 @@ def summarise(runs: list[dict[str, Any]], variants: list[str]) -> dict[str, dict
     return out
 
 
+def paired_bootstrap(diff: np.ndarray, rng: np.random.Generator, samples: int = BOOTSTRAP_SAMPLES,
+                     level: float = 0.95) -> tuple[float, float]:
+    """Percentile interval of mean(diff) for a (seeds, frames) array of paired differences.
+
+    Each bootstrap sample redraws the seeds and, independently, the frames with replacement (as
+    multinomial counts); its mean is (w_s · D · w_f) / (S·F), computed for all samples at once
+    in chunks of 512 (memory ∝ chunk · frames)."""
+    d = np.asarray(diff, np.float64)
+    if d.ndim != 2 or d.size == 0 or not np.isfinite(d).all():
+        raise ValueError(f"paired_bootstrap: expected a finite (seeds, frames) array, got shape {d.shape}")
+    n_s, n_f = d.shape
+    means = np.empty(samples)
+    for start in range(0, samples, 512):
+        b = min(512, samples - start)
+        ws = rng.multinomial(n_s, np.full(n_s, 1.0 / n_s), size=b).astype(np.float64)
+        wf = rng.multinomial(n_f, np.full(n_f, 1.0 / n_f), size=b).astype(np.float64)
+        means[start:start + b] = ((ws @ d) * wf).sum(axis=1) / (n_s * n_f)
+    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
+def paired_differences(per_frame: dict[str, dict[int, dict[str, Any]]], variants: list[str], reference: str, *,
+                       samples: int = BOOTSTRAP_SAMPLES, seed: int = BOOTSTRAP_SEED) -> list[dict[str, Any]]:
+    """Every variant's metrics minus the reference's, paired by seed and test frame, with the 95 %
+    bootstrap interval of the mean (`paired_bootstrap`); frames where either value is missing are
+    left out. The generator of (variant i, metric j) is SeedSequence([seed, i, j])."""
+    ref = per_frame.get(reference, {})
+    out: list[dict[str, Any]] = []
+    for i, name in enumerate(variants):
+        if name == reference or name not in per_frame:
+            continue
+        seeds = sorted(set(per_frame[name]) & set(ref))
+        for j, (key, _) in enumerate(PAIRED_KEYS):
+            rows = []
+            for s in seeds:
+                a = np.asarray(per_frame[name][s].get(key, []), dtype=np.float64)
+                b = np.asarray(ref[s].get(key, []), dtype=np.float64)
+                if a.shape != b.shape or a.size == 0:
+                    raise ValueError(f"paired differences: {name!r} and {reference!r} seed {s} scored "
+                                     f"{a.size} and {b.size} test frames; they must share one test set")
+                rows.append(a - b)
+            if not rows:
+                continue
+            d = np.stack(rows)
+            d = d[:, np.isfinite(d).all(axis=0)]
+            if d.shape[1] == 0:
+                continue
+            rng = np.random.default_rng(np.random.SeedSequence([seed, i, j]))
+            lo, hi = paired_bootstrap(d, rng, samples)
+            out.append({"variant": name, "metric": key, "mean": float(d.mean()), "lo": lo, "hi": hi,
+                        "seeds": seeds, "frames": int(d.shape[1]), "excludes_zero": bool(lo > 0 or hi < 0)})
+    return out
+
+
+def _marked(paired: list[dict[str, Any]], key: str = "rmse") -> set[str]:
+    return {p["variant"] for p in paired if p["metric"] == key and p["excludes_zero"]}
+
+
 def _hw(res: tuple[int, int] | None) -> str:
     return "native size" if res is None else f"{res[1]}×{res[0]}"
 
@@ -78,9 +146,13 @@ def header_lines(cfg: AblationConfig) -> tuple[list[str], list[str]]:
               f"seeds {list(cfg.seeds)}; checkpoint chosen on each variant's own validation split"]
     warnings: list[str] = []
     for v in cfg.variants:
-        if not t.recorded and v.preset == t.preset and v.resolved_components() == _test_components(t):
+        if not t.recorded and t.physics == "gt" and v.preset == t.preset \
+                and v.resolved_components() == _test_components(t):
             warnings.append(f"WARNING: variant {v.name!r} trains on the test simulation itself "
                             f"({v.sim_label()}): its row is in-distribution, the others measure transfer to it")
+    if not t.recorded and t.physics == "transient":
+        warnings.append("note: the test zones come from rendered transients (mirrors and glass bounce the "
+                        "laser, multipath): a simulation no variant trains on")
     if t.sensor != cfg.sensor:
         warnings.append(f"WARNING: sensor profiles differ: training {cfg.sensor!r}, test {t.sensor!r}")
     if not t.recorded and t.source != cfg.train_source:
@@ -112,7 +184,7 @@ def separation(summary: dict[str, dict[str, Any]], reference: str, key: str = "r
     """Each variant against `reference`: the difference of means and whether it exceeds the
     combined seed spread (std_a + std_b); None where a spread is unknown (one seed)."""
     ref = summary.get(reference)
-    out = []
+    out: list[dict[str, Any]] = []
     if ref is None or ref[key]["mean"] is None:
         return out
     for name, row in summary.items():
@@ -127,7 +199,8 @@ def separation(summary: dict[str, dict[str, Any]], reference: str, key: str = "r
 
 
 def markdown(cfg: AblationConfig, summary: dict[str, dict[str, Any]], baselines: dict[str, Any],
-             header: list[str], warnings: list[str], timing: dict[str, Any]) -> str:
+             header: list[str], warnings: list[str], timing: dict[str, Any],
+             paired: list[dict[str, Any]] | None = None) -> str:
     lines = [f"# Ablation: {cfg.name}", ""]
     if cfg.description:
         lines += [cfg.description, ""]
@@ -137,22 +210,37 @@ def markdown(cfg: AblationConfig, summary: dict[str, dict[str, Any]], baselines:
         lines.append("")
     cols = " | ".join(label for _, label in TABLE_COLUMNS)
     lines += [f"| Variant | Training simulation | {cols} |", "|---|---|" + "---|" * len(TABLE_COLUMNS)]
+    paired = paired or []
+    marked = _marked(paired)
     for v in cfg.variants:
         row = summary[v.name]
         cells = " | ".join(_cell(row[k]) for k, _ in TABLE_COLUMNS)
-        lines.append(f"| {v.name} | {v.sim_label()} | {cells} |")
+        lines.append(f"| {v.name}{' †' if v.name in marked else ''} | {v.sim_label()} | {cells} |")
     n = max((summary[v.name]["d1"]["n"] for v in cfg.variants), default=0)
     lines += ["", f"Mean ± sample std over {n} seed(s); metrics per image, then averaged over the test images "
               "(docs/METRICS.md §1). Test set scored with each run's best-validation checkpoint."]
     ref = cfg.variants[0].name
-    sep = separation(summary, ref, "rmse")
-    if sep:
-        lines += ["", f"Separation from {ref!r} (RMSE; 'separated' = |Δ mean| > std_a + std_b):", ""]
-        for s in sep:
-            verdict = "spread unknown (1 seed)" if s["separated"] is None else (
-                "separated" if s["separated"] else "within seed noise")
-            spread = "?" if s["spread"] is None else f"{s['spread']:.4f}"
-            lines.append(f"- {s['variant']}: Δ RMSE {s['diff']:+.4f} m (spread {spread}): {verdict}")
+    if paired:
+        by = {(p["variant"], p["metric"]): p for p in paired}
+        n_f = max(p["frames"] for p in paired)
+        n_s = max(len(p["seeds"]) for p in paired)
+        lines += ["", f"Paired differences from {ref!r}: each row's metric minus {ref}'s on the same test frame "
+                  f"with the same training seed ({n_s} seed(s) × {n_f} frames), mean and 95 % bootstrap interval "
+                  f"(seeds and frames resampled, {BOOTSTRAP_SAMPLES} draws, seed {BOOTSTRAP_SEED}). "
+                  "* = the interval excludes 0; † in the table above = the RMSE interval excludes 0.", "",
+                  "| Variant | " + " | ".join(label for _, label in PAIRED_KEYS) + " |",
+                  "|---|" + "---|" * len(PAIRED_KEYS)]
+        for v in cfg.variants[1:]:
+            pcells: list[str] = []
+            for key, _ in PAIRED_KEYS:
+                p = by.get((v.name, key))
+                pcells.append("–" if p is None else f"{p['mean']:+.4f} [{p['lo']:+.4f}, {p['hi']:+.4f}]"
+                              + ("*" if p["excludes_zero"] else ""))
+            lines.append(f"| {v.name} | " + " | ".join(pcells) + " |")
+        sep = sorted(_marked(paired), key=[v.name for v in cfg.variants].index)
+        lines += ["", "RMSE separates from " + ref + ": " + (", ".join(sep) if sep else "no row") + "."]
+    else:
+        lines += ["", f"No paired differences from {ref!r} (no per-frame test metrics of it and another row)."]
     if baselines:
         lines += ["", "Non-learned baselines on the same test set:", "",
                   f"| Method | {cols} |", "|---|" + "---|" * len(TABLE_COLUMNS)]
@@ -188,8 +276,11 @@ def _csv(cfg: AblationConfig, runs: list[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
-def plot(cfg: AblationConfig, summary: dict[str, dict[str, Any]], path: Path, title: str) -> None:
-    """Bars (mean, error bar = std over seeds) for δ1, Rel, RMSE and EWMAE, one bar per variant."""
+def plot(cfg: AblationConfig, summary: dict[str, dict[str, Any]], path: Path, title: str,
+         paired: list[dict[str, Any]] | None = None) -> None:
+    """Bars (mean, error bar = std over seeds) for δ1, Rel, RMSE and EWMAE, one bar per variant,
+    and the paired Δ RMSE against the reference with its 95 % bootstrap interval; rows whose
+    interval excludes 0 are red (and starred) in both RMSE panels."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -197,12 +288,14 @@ def plot(cfg: AblationConfig, summary: dict[str, dict[str, Any]], path: Path, ti
 
     keys = (("d1", "δ1 ↑"), ("rel", "Rel ↓"), ("rmse", "RMSE (m) ↓"), ("ewmae", "EWMAE ↓"))
     names = [v.name for v in cfg.variants]
-    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys) + 1, 3.6), constrained_layout=True)
+    marked = _marked(paired or [])
+    fig, axes = plt.subplots(1, len(keys) + 1, figsize=(3.2 * (len(keys) + 1) + 1, 3.6), constrained_layout=True)
     x = np.arange(len(names))
-    for ax, (k, label) in zip(axes, keys, strict=True):
+    for ax, (k, label) in zip(axes, keys, strict=False):
         means = [summary[n][k]["mean"] if summary[n][k]["mean"] is not None else math.nan for n in names]
         stds = [summary[n][k]["std"] or 0.0 for n in names]
-        ax.bar(x, means, yerr=stds, color="tab:blue", alpha=0.7, capsize=3)
+        colours = ["tab:red" if (k == "rmse" and n in marked) else "tab:blue" for n in names]
+        ax.bar(x, means, yerr=stds, color=colours, alpha=0.7, capsize=3)
         for i, n in enumerate(names):  # each seed as a dot: the spread behind the error bar
             vals = summary[n][k]["values"]
             ax.plot([i] * len(vals), vals, "o", color="black", markersize=2.5)
@@ -212,6 +305,20 @@ def plot(cfg: AblationConfig, summary: dict[str, dict[str, Any]], path: Path, ti
         if finite and k in HIGHER_BETTER:
             lo = min(finite) - 2 * max(stds + [0.0])
             ax.set_ylim(max(0.0, lo - 0.05), min(1.0, max(finite) + 0.05))
+    ax = axes[-1]  # paired Δ RMSE vs the reference, 95 % bootstrap interval
+    by = {p["variant"]: p for p in (paired or []) if p["metric"] == "rmse"}
+    for i, n in enumerate(names[1:], start=1):
+        p = by.get(n)
+        if p is None:
+            continue
+        colour = "tab:red" if p["excludes_zero"] else "tab:gray"
+        ax.bar(i, p["mean"], color=colour, alpha=0.7)
+        ax.errorbar(i, p["mean"], yerr=[[p["mean"] - p["lo"]], [p["hi"] - p["mean"]]], color="black", capsize=3)
+        if p["excludes_zero"]:
+            ax.annotate("*", (i, p["hi"]), ha="center", va="bottom", fontsize=12)
+    ax.axhline(0.0, color="black", linewidth=0.8)
+    ax.set_xticks(x, names, rotation=60, ha="right", fontsize=8)
+    ax.set_title(f"Δ RMSE vs {names[0]} (m), 95 % CI", fontsize=10)
     fig.suptitle(title, fontsize=9)
     try:
         with atomic_output(path, suffix=".png") as tmp:
@@ -221,10 +328,14 @@ def plot(cfg: AblationConfig, summary: dict[str, dict[str, Any]], path: Path, ti
 
 
 def write_report(cfg: AblationConfig, out: Path, runs: list[dict[str, Any]], baselines: dict[str, Any], *,
-                 test_rec: dict[str, Any], timing: dict[str, Any]) -> tuple[dict[str, Path], list[str]]:
-    """Write results.{csv,json,md,png} into `out`; returns (paths, warning lines)."""
+                 test_rec: dict[str, Any], timing: dict[str, Any],
+                 per_frame: dict[str, dict[int, dict[str, Any]]] | None = None) -> tuple[dict[str, Path], list[str]]:
+    """Write results.{csv,json,md,png} into `out`; returns (paths, warning lines).
+
+    per_frame: {variant: {seed: {metric: [value per test frame]}}} for the paired differences."""
     names = [v.name for v in cfg.variants]
     summary = summarise(runs, names)
+    paired = paired_differences(per_frame or {}, names, names[0])
     header, warnings = header_lines(cfg)
     files = {k: out / f"results.{k}" for k in ("csv", "json", "md", "png")}
     atomic_write_text(files["csv"], _csv(cfg, runs))
@@ -235,9 +346,11 @@ def write_report(cfg: AblationConfig, out: Path, runs: list[dict[str, Any]], bas
         "test": {"simulation": cfg.test.sim_label(), "source": cfg.test.source, "seed": cfg.test.seed,
                  "job_id": test_rec["job_id"]},
         "summary": summary, "separation_rmse": separation(summary, names[0], "rmse"), "runs": runs,
+        "paired": {"reference": names[0], "level": 0.95, "bootstrap_samples": BOOTSTRAP_SAMPLES,
+                   "bootstrap_seed": BOOTSTRAP_SEED, "rows": paired},
         "baselines": baselines, "timing": timing,
     }
     atomic_write_text(files["json"], json.dumps(doc, indent=2) + "\n")
-    atomic_write_text(files["md"], markdown(cfg, summary, baselines, header, warnings, timing))
-    plot(cfg, summary, files["png"], header[1])
+    atomic_write_text(files["md"], markdown(cfg, summary, baselines, header, warnings, timing, paired))
+    plot(cfg, summary, files["png"], header[1], paired)
     return files, warnings

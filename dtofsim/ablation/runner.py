@@ -11,7 +11,9 @@ Output folder:
     ablation.json              the resolved config (and the TOML text) of the first run
     shards/{train,test}-<hash>/  shard folders (or under [run] shard_cache)
     runs/<variant>/seed-<s>/   train.log, last.pt, best.pt, metrics.jsonl, test_metrics.json,
-                               run.json (everything the run depended on), DONE (written last)
+                               test_per_frame.json (each test frame's metrics, for the paired
+                               differences of the report), run.json (everything the run
+                               depended on), DONE (written last)
     baselines.json             non-learned baselines on the test set (nearest, linear, ...)
     results.*                  the table
 
@@ -52,6 +54,7 @@ __all__ = ["AblationError", "AblationResult", "ConfigError", "RunTask", "check_n
            "run_ablation", "test_spec", "train_spec"]
 
 DONE_NAME = "DONE"
+PER_FRAME_NAME = "test_per_frame.json"
 CONFIG_NAME = "ablation.json"
 
 
@@ -140,8 +143,9 @@ def execute_run(task: RunTask) -> dict[str, Any]:
             model, state = load_model(run_dir / ckpt, cfg.device)
             t1 = time.monotonic()
             test_ds = ShardDataset(task.test_dir)
+            per_image: dict[str, list[dict[str, float]]] = {}
             rows = evaluate(model, test_ds, cfg.prior, baselines=False, seed=cfg.test.seed,
-                            batch_size=cfg.eval_batch_size, device=cfg.device)
+                            batch_size=cfg.eval_batch_size, device=cfg.device, per_image=per_image)
             eval_s = time.monotonic() - t1
     finally:
         torch.set_num_threads(old_threads)
@@ -152,6 +156,10 @@ def execute_run(task: RunTask) -> dict[str, Any]:
         "best_val_rmse": _finite(state.get("best_val_rmse")), "train_s": round(train_s, 1),
         "eval_s": round(eval_s, 1), "resumed_training": resume, "final_step": int(result["step"]),
     }
+    frames = per_image.get("model", [])
+    per_frame = {"test_frames": len(frames),
+                 "metrics": {k: [_finite(f.get(k)) for f in frames] for k in (frames[0] if frames else {})}}
+    atomic_write_text(run_dir / PER_FRAME_NAME, json.dumps(per_frame) + "\n")
     atomic_write_text(run_dir / "test_metrics.json", json.dumps(rec, indent=2) + "\n")
     atomic_write_text(run_dir / "run.json", json.dumps({**task.record, "result": rec}, indent=2, default=str) + "\n")
     atomic_write_text(run_dir / DONE_NAME, json.dumps({"key": task.key, "inputs": task.record.get("run_inputs"),
@@ -340,11 +348,22 @@ def _run_locked(cfg: AblationConfig, out: Path, *, resume: bool, engine: str, wo
     runs = done_runs + new_runs
     order = {(v.name, s): i for i, (v, s) in enumerate((v, s) for v in cfg.variants for s in cfg.seeds)}
     runs.sort(key=lambda r: order[(r["variant"], r["seed"])])
-    files, warnings = write_report(cfg, out, runs, baselines, test_rec=test_rec,
+    files, warnings = write_report(cfg, out, runs, baselines, test_rec=test_rec, per_frame=_per_frame(cfg, out),
                                    timing={"generation_s": round(gen_s, 1), "total_s": round(time.monotonic() - t_start, 1)})
     for w in warnings:
         log(w)
     return AblationResult(out, trained, skipped, runs, files, warnings)
+
+
+def _per_frame(cfg: AblationConfig, out: Path) -> dict[str, dict[int, dict[str, Any]]]:
+    """{variant: {seed: {metric: [value per test frame]}}} of the finished runs that wrote them."""
+    found: dict[str, dict[int, dict[str, Any]]] = {}
+    for v in cfg.variants:
+        for seed in cfg.seeds:
+            path = out / "runs" / v.slug / f"seed-{seed}" / PER_FRAME_NAME
+            if path.is_file() and (path.parent / DONE_NAME).is_file():
+                found.setdefault(v.name, {})[seed] = json.loads(path.read_text())["metrics"]
+    return found
 
 
 def _diff(old: dict[str, Any] | None, new: dict[str, Any]) -> str:

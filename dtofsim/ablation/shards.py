@@ -44,7 +44,7 @@ def test_spec(cfg: AblationConfig) -> GenerateSpec | None:
     return GenerateSpec(
         sensor=t.sensor, source=t.source, frames=frames, seed=t.seed, shard_size=t.shard_size,
         resolution=t.resolution, preset=t.preset, components=t.components, datasets_file=cfg.datasets_file,
-        keep_histogram=False, spp=t.spp,
+        keep_histogram=False, spp=t.spp, physics=t.physics, transient_spp=t.transient_spp,
     )
 
 

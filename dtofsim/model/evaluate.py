@@ -111,8 +111,12 @@ BASELINES: dict[str, Callable[..., np.ndarray]] = {
 def evaluate(model: CompletionNet | None, dataset: Dataset, prior_mode: str = "shard", *, detect: bool = False,
              baselines: bool = True, seed: int = 0, batch_size: int = 2, max_items: int = 0,
              device: str | torch.device = "cpu",
-             detect_method: str = DEFAULT_METHOD, precision: str = "auto") -> dict[str, dict[str, float]]:
+             detect_method: str = DEFAULT_METHOD, precision: str = "auto",
+             per_image: dict[str, list[dict[str, float]]] | None = None) -> dict[str, dict[str, float]]:
     """{row name: metrics} over the dataset (see the module docstring for the rows).
+
+    per_image: if given, filled with {row name: [metrics of item 0, item 1, ...]} (the per-image
+    values the averages are made of; paired comparisons such as `dtofsim ablate` need them).
 
     device: auto | cpu | cuda[:N]; precision: the model's autocast (dtofsim.model.device).
     """
@@ -168,6 +172,8 @@ def evaluate(model: CompletionNet | None, dataset: Dataset, prior_mode: str = "s
                     p = fn(sparse[i], None if prior_np is None else prior_np[i])
                     rows.setdefault(name, []).append(M.compute_image(p, gt[i], sparse[i]))
     out = {name: M.average(r) for name, r in rows.items()}
+    if per_image is not None:
+        per_image.update(rows)
     if detect and "model+detect" in out:
         out["model+detect"]["points_removed"] = float(removed)
     return out
