@@ -1,5 +1,9 @@
 """Speed and memory of the anomaly detector against the paper's N×N formulation, same run.
 
+`method="robust"` (docs/DETECTOR.md §6) is timed beside it against the exact float64 numba
+configuration of the paper's detector on the same points: calls interleaved, median *thread CPU
+time* (time.thread_time), so other load on a shared machine does not tilt the ratio.
+
     python bench/detect.py                # N = 1,200 and 5,000 vs naive; N = 100,000 in a subprocess
     python bench/detect.py --large 0      # skip the large run
     python bench/detect.py --child N CFG  # (internal) one large run, prints seconds and peak RSS
@@ -45,6 +49,7 @@ CONFIGS = {
     "numpy-f32-2thr": dict(backend="numpy", dtype="float32", threads=2),
     "torch-f64-2thr": dict(backend="torch", device="cpu", dtype="float64"),
     "torch-f32-2thr": dict(backend="torch", device="cpu", dtype="float32"),
+    "robust": dict(method="robust"),
 }
 
 
@@ -81,6 +86,19 @@ def timeit(fn, min_time=1.0, max_reps=200):
     return float(np.median(times))
 
 
+def cpu_pair(fa, fb, reps: int = 60) -> tuple[float, float]:
+    """Median thread CPU seconds of fa and fb, called alternately (warm-up call first)."""
+    fa()
+    fb()
+    ta, tb = [], []
+    for _ in range(reps):
+        for fn, out in ((fa, ta), (fb, tb)):
+            t0 = time.thread_time()
+            fn()
+            out.append(time.thread_time() - t0)
+    return float(np.median(ta)), float(np.median(tb))
+
+
 def child(n: int, cfg: str) -> None:
     import torch
 
@@ -97,7 +115,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", type=int, nargs="*", default=[1200, 5000])
     ap.add_argument("--large", type=int, default=100_000)
-    ap.add_argument("--large-configs", nargs="*", default=["numba-f64", "numba-f64-2thr", "numpy-f32-2thr"])
+    ap.add_argument("--large-configs", nargs="*", default=["numba-f64", "numba-f64-2thr", "numpy-f32-2thr", "robust"])
     ap.add_argument("--child", nargs=2, metavar=("N", "CFG"))
     a = ap.parse_args()
     if a.child:
@@ -119,6 +137,10 @@ def main() -> None:
             diff = float(np.abs(res.score - ref_a).max())
             print(f"{n:>7} {cfg:<16} {t * 1e3:>10.2f} {t_naive * 1e3:>10.2f} {t_naive / t:>8.1f}x "
                   f"{diff:>10.2e} {str(bool((res.mask == ref_m).all())):>11}", flush=True)
+        c64, crob = cpu_pair(lambda d=d, r=r, uv=uv: detect_anomalies(d, r, uv, **CONFIGS["numba-f64"]),
+                             lambda d=d, r=r, uv=uv: detect_anomalies(d, r, uv, method="robust"))
+        print(f"{n:>7} {'robust':<16} CPU {crob * 1e3:.2f} ms vs numba-f64 CPU {c64 * 1e3:.2f} ms, interleaved: "
+              f"{crob / c64:.2f}x (another method: no |ΔA|)", flush=True)
     if a.large:
         for cfg in a.large_configs:
             out = subprocess.run([sys.executable, __file__, "--child", str(a.large), cfg],

@@ -79,9 +79,9 @@ def test_scale_and_affine_prior_invariance():
     d[bad] = rng.uniform(0.3, 8.0, bad.sum())
     ref = detect_anomalies(d, r, uv, method="robust").mask
     # metres vs millimetres, and a prior with another unknown scale and shift in inverse depth
-    assert (detect_anomalies(d * 1000, r, uv, method="robust").mask != ref).sum() <= 2
+    assert (detect_anomalies(d * 1000, r, uv, method="robust").mask != ref).sum() <= 1
     r2 = 1.0 / (3.0 / r + 0.02)
-    assert (detect_anomalies(d, r2, uv, method="robust").mask != ref).sum() <= 0.01 * d.size
+    assert (detect_anomalies(d, r2, uv, method="robust").mask != ref).sum() <= 1
 
 
 def test_sigma_widens_the_scale():
