@@ -11,13 +11,20 @@ import dataclasses
 import hashlib
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, get_type_hints
+from typing import TYPE_CHECKING, Any, get_type_hints
 
 from .fields import ProfileError, spec
 from .sim.components import COMPONENTS
+
+if TYPE_CHECKING:
+    from .sim.components.ce import MiscalibrationParams
+    from .sim.components.od import OverallDistributionParams
+    from .sim.components.ra import RandomAnomaliesParams
+    from .sim.components.sr import SpecificRegionsParams
 
 __all__ = [
     "SPEED_OF_LIGHT_M_S",
@@ -150,7 +157,18 @@ def _realism_section() -> type:
     return realism
 
 
-Realism = _realism_section()
+if TYPE_CHECKING:
+    @dataclass(frozen=True, kw_only=True)
+    class Realism:
+        """What `_realism_section()` builds from `COMPONENTS` at run time, spelled out for the type
+        checker only (it cannot follow a registry); tests/test_profile.py keeps the two equal."""
+
+        od: OverallDistributionParams = field(default_factory=OverallDistributionParams)
+        sr: SpecificRegionsParams = field(default_factory=SpecificRegionsParams)
+        ce: MiscalibrationParams = field(default_factory=MiscalibrationParams)
+        ra: RandomAnomaliesParams = field(default_factory=RandomAnomaliesParams)
+else:
+    Realism = _realism_section()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -168,11 +186,11 @@ class SensorProfile:
 
     name: str = spec("-", "profile name, as used by `load_profile`")
     description: str = spec("-", "one line: what the sensor is")
-    zones: Zones = field(default_factory=Zones)  # type: ignore[arg-type]
+    zones: Zones = field(default_factory=Zones)
     extrinsics: Extrinsics = field(default_factory=Extrinsics)
-    range: RangeLimits = field(default_factory=RangeLimits)  # type: ignore[arg-type]
-    histogram: Histogram = field(default_factory=Histogram)  # type: ignore[arg-type]
-    photons: Photons = field(default_factory=Photons)  # type: ignore[arg-type]
+    range: RangeLimits = field(default_factory=RangeLimits)
+    histogram: Histogram = field(default_factory=Histogram)
+    photons: Photons = field(default_factory=Photons)
     noise: RangeNoise = field(default_factory=RangeNoise)
     firmware: Firmware = field(default_factory=Firmware)
     realism: Realism = field(default_factory=Realism)
@@ -223,7 +241,7 @@ def _replace_path(obj: Any, parts: list[str], value: Any) -> Any:
 # --------------------------------------------------------------------------------------------
 
 
-def _check_scalar(where: str, name: str, value: Any, typ: Any, meta: dict) -> Any:
+def _check_scalar(where: str, name: str, value: Any, typ: Any, meta: Mapping[str, Any]) -> Any:
     expected = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}[typ]
     if typ is bool:
         if not isinstance(value, bool):
@@ -260,16 +278,17 @@ def _build(cls: type, data: Any, where: str, prefix: str) -> Any:
     for name, f in fields.items():
         full = prefix + name
         typ = hints[name]
+        section = _section(typ)
         if name not in data:
             has_default = f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
-            if not has_default or (dataclasses.is_dataclass(typ) and _required_fields(typ)):
-                if dataclasses.is_dataclass(typ):
-                    raise ProfileError(f"{where}: missing table '[{full}]' (fields: {', '.join(_required_fields(typ))})")
+            if not has_default or (section is not None and _required_fields(section)):
+                if section is not None:
+                    raise ProfileError(f"{where}: missing table '[{full}]' (fields: {', '.join(_required_fields(section))})")
                 raise ProfileError(f"{where}: missing field '{full}' ({f.metadata.get('unit', '')}: {f.metadata.get('doc', '')})")
             continue
         value = data[name]
-        if dataclasses.is_dataclass(typ):
-            kwargs[name] = _build(typ, value, where, full + ".")
+        if section is not None:
+            kwargs[name] = _build(section, value, where, full + ".")
         elif getattr(typ, "__origin__", None) is tuple:
             n = f.metadata.get("length")
             if not isinstance(value, list) or len(value) != n:
@@ -278,6 +297,11 @@ def _build(cls: type, data: Any, where: str, prefix: str) -> Any:
         else:
             kwargs[name] = _check_scalar(where, full, value, typ, f.metadata)
     return cls(**kwargs)
+
+
+def _section(typ: Any) -> type | None:
+    """`typ` if it is a nested table (a section dataclass), else None."""
+    return typ if isinstance(typ, type) and dataclasses.is_dataclass(typ) else None
 
 
 def _required_fields(cls: type) -> list[str]:
@@ -363,8 +387,9 @@ def field_table(profile: SensorProfile | None = None) -> list[tuple[str, str, st
                 continue
             typ = hints[f.name]
             val = getattr(obj, f.name) if obj is not None else None
-            if dataclasses.is_dataclass(typ):
-                walk(typ, val, prefix + f.name + ".")
+            section = _section(typ)
+            if section is not None:
+                walk(section, val, prefix + f.name + ".")
                 continue
             if val is None:
                 shown = "" if f.default is dataclasses.MISSING else repr(f.default)

@@ -106,3 +106,20 @@ def test_replace_reaches_nested_fields_and_records_override() -> None:
     assert p.realism.ra.noise_fraction == 0.3
     assert "override: realism__ra__noise_fraction" in p.toml_text
     assert p.sha256 != load_profile("vl53l5cx").sha256
+
+
+def test_realism_type_stub_matches_the_registry() -> None:
+    """profile.py spells `Realism` out for mypy only (under TYPE_CHECKING); at run time the section
+    is built from COMPONENTS. A component registered without a stub entry (or a stale one) fails."""
+    import ast
+
+    from dtofsim.profile import Realism
+    from dtofsim.sim.components import COMPONENTS
+
+    tree = ast.parse((Path(dtofsim.profile.__file__)).read_text(encoding="utf-8"))
+    stubs = [node for node in ast.walk(tree) if isinstance(node, ast.ClassDef) and node.name == "Realism"]
+    assert len(stubs) == 1
+    declared = {stmt.target.id: ast.unparse(stmt.annotation) for stmt in stubs[0].body
+                if isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name)}
+    assert declared == {name: cls.params_class.__name__ for name, cls in COMPONENTS.items()}
+    assert [f.name for f in dataclasses.fields(Realism)] == list(declared)
