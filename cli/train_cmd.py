@@ -21,11 +21,15 @@ import click
 @click.option("--ckpt-every", type=click.IntRange(min=0), default=500, show_default=True, help="Write last.pt every N steps.")
 @click.option("--val-max-items", type=click.IntRange(min=0), default=0, show_default=True, help="Validate on at most N items (0: all).")
 @click.option("--workers", type=click.IntRange(min=0), default=0, show_default=True, help="DataLoader worker processes.")
-@click.option("--device", default="cpu", show_default=True, help="torch device (cpu, cuda, cuda:1, ...).")
+@click.option("--device", default="auto", show_default=True,
+              help="auto (CUDA when available, else CPU), cpu, cuda or cuda:N.")
+@click.option("--precision", type=click.Choice(["auto", "fp32", "bf16", "fp16"]), default="auto", show_default=True,
+              help="Autocast precision (auto: bfloat16 mixed precision on CUDA, float32 on the CPU).")
+@click.option("--channels-last", is_flag=True, help="Run the convolutions in channels-last memory format.")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Run folder (checkpoints, metrics.jsonl).")
 @click.option("--resume", is_flag=True, help="Continue from RUN/last.pt with the same settings.")
 def train(shards, val, config, steps, batch_size, max_lr, prior, seed, val_every, ckpt_every, val_max_items,
-          workers, device, out, resume) -> None:
+          workers, device, precision, channels_last, out, resume) -> None:
     """Train the completion model; writes RUN/last.pt, RUN/best.pt (best validation RMSE), RUN/metrics.jsonl."""
     from dtofsim.model.datasets import open_shards
     from dtofsim.model.train import TrainConfig, Trainer
@@ -33,7 +37,7 @@ def train(shards, val, config, steps, batch_size, max_lr, prior, seed, val_every
     try:
         cfg = TrainConfig(model=config, steps=steps, batch_size=batch_size, max_lr=max_lr, seed=seed, prior=prior,
                           val_every=val_every, ckpt_every=ckpt_every, val_max_items=val_max_items,
-                          num_workers=workers, device=device)
+                          num_workers=workers, device=device, precision=precision, channels_last=channels_last)
         train_set = open_shards(shards, "--shards")
         val_set = open_shards(val, "--val") if val else None
         trainer = Trainer(cfg, train_set, val_set, out, resume=resume)

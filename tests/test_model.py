@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from dtofsim.model import CONFIGS, build, count_parameters
+from dtofsim.model import CONFIGS, ModelConfig, build, count_parameters
 from dtofsim.model.checkpoint import load_checkpoint, load_model, save_checkpoint
 from dtofsim.model.cspn import CSPNRefine, affinity_channels, propagate
 from dtofsim.model.loss import range_mask, silog_loss
@@ -35,7 +35,7 @@ def test_small_is_within_paper_size():
 @pytest.mark.parametrize("use_prior", [True, False])
 def test_forward_shapes_and_range_at_odd_size(use_prior):
     torch.manual_seed(0)
-    model = build("tiny", use_prior=use_prior).eval()
+    model = build("tiny", use_prior=use_prior, head="bins").eval()
     rgb, sparse, inv = _inputs()
     with torch.no_grad():
         out = model(rgb, sparse, inv if use_prior else None)
@@ -46,6 +46,48 @@ def test_forward_shapes_and_range_at_odd_size(use_prior):
     c = out["bin_centres"]
     assert c.shape == (2, CONFIGS["tiny"].n_bins)
     assert (c.diff(dim=1) > 0).all() and c.min() > 0 and c.max() < 10
+
+
+@pytest.mark.parametrize("use_prior", [True, False])
+def test_residual_head_shapes_and_untrained_output_is_its_base(use_prior):
+    torch.manual_seed(0)
+    model = build("tiny", use_prior=use_prior)
+    assert model.cfg.head == "residual"
+    rgb, sparse, inv = _inputs()
+    out = model.eval()(rgb, sparse, inv if use_prior else None)
+    assert out["depth"].shape == out["depth_base"].shape == (2, 1, 37, 50)
+    assert out["correction_half"].shape[-2:] == (19, 25)
+    # the correction conv starts at zero: an untrained model returns the parameter-free base
+    assert torch.equal(out["depth"], out["depth_base"].clamp(1e-3, 10.0))
+    d = out["depth"]
+    assert torch.isfinite(d).all() and d.min() >= 1e-3 and d.max() <= 10.0
+    # ... and the whole network receives gradient once the correction conv has moved
+    with torch.no_grad():
+        model.residual.weight.normal_(0, 0.1)
+    model.train()(rgb, sparse, inv if use_prior else None)["depth"].log().mean().backward()
+    assert model.rgb_encoder.levels[0][0][0].weight.grad.abs().sum() > 0
+    assert model.depth_encoder.sparse0.wide.weight.grad.abs().sum() > 0
+
+
+def test_residual_head_base_recovers_an_affine_prior_exactly():
+    # exact points and an exact affine inverse-depth prior: the base is the GT itself
+    g = torch.Generator().manual_seed(4)
+    depth = 1.0 + 4.0 * torch.rand(1, 1, 40, 60, generator=g)
+    sparse = torch.zeros_like(depth)
+    sparse[..., 2::6, 3::7] = depth[..., 2::6, 3::7]
+    inv = 0.3 / depth + 0.05
+    out = build("tiny").eval()(torch.rand(1, 3, 40, 60, generator=g), sparse, inv)
+    assert torch.allclose(out["depth"], depth, rtol=1e-4)
+
+
+def test_checkpoint_of_the_first_implementation_loads_as_bins():
+    cfg = build("tiny", head="bins").cfg.to_dict()
+    del cfg["head"], cfg["align_sigma_spacing"], cfg["align_iters"]  # as the first version wrote them
+    old = ModelConfig.from_dict(cfg)
+    assert old.head == "bins"
+    assert set(build(old).state_dict()) == set(build("tiny", head="bins").state_dict())
+    with pytest.raises(ValueError, match="head"):
+        build("tiny", head="unet")
 
 
 def test_prior_model_requires_prior_and_no_prior_ignores_it():
@@ -134,3 +176,43 @@ def test_unknown_config_names_choices():
         build("huge")
     with pytest.raises(ValueError, match="cspn_iters"):
         build("tiny", cspn_iters=3)
+
+
+def test_affine_fit_resists_outliers_and_degenerate_inputs():
+    from dtofsim.model.align import FALLBACK_DEPTH_M, fit_inverse_affine
+
+    g = torch.Generator().manual_seed(5)
+    depth = 1.0 + 4.0 * torch.rand(1, 1, 30, 40, generator=g)
+    inv = 0.5 / depth + 0.1
+    sparse = torch.zeros_like(depth)
+    sparse[..., ::3, ::4] = depth[..., ::3, ::4]
+    bad = sparse.clone()
+    bad[..., ::9, ::8] *= 2.5  # multipath-like returns, far too long, on ~1/6 of the points
+    aligned, weight = fit_inverse_affine(bad, inv)
+    assert torch.allclose(1.0 / aligned, depth, rtol=5e-3)  # the Huber re-weighting ignores them
+    assert weight[..., ::9, ::8].max() < 0.05 and weight[..., 3::9, ::8].min() > 0.99
+    plain, _ = fit_inverse_affine(bad, inv, iters=0)  # plain least squares is pulled off
+    assert ((1.0 / plain - depth).abs() / depth).max() > 0.05
+    # one point: a scale through the origin; no point: the median prior pixel at FALLBACK_DEPTH_M
+    one = torch.zeros_like(depth)
+    one[0, 0, 5, 5] = 2.0
+    a1, _ = fit_inverse_affine(one, inv)
+    assert float(1.0 / a1[0, 0, 5, 5]) == pytest.approx(2.0, rel=1e-5)
+    a0, _ = fit_inverse_affine(torch.zeros_like(depth), inv)
+    assert float(torch.median(1.0 / a0)) == pytest.approx(FALLBACK_DEPTH_M, rel=1e-3)
+
+
+def test_normalized_fill_is_exact_for_constants_and_reports_density():
+    from dtofsim.model.align import normalized_fill
+
+    mask = torch.zeros(2, 1, 48, 64)
+    mask[:, :, 2::4, 2::4] = 1.0
+    mask[1, :, :, 32:] = 0.0  # second image: no point in its right half
+    values = 0.7 * mask
+    fill, density = normalized_fill(values, mask, torch.tensor([8.0, 8.0]))
+    assert fill[0].sub(0.7).abs().max() < 5e-3  # a constant stays constant (to the edge shrinkage)
+    assert fill[0, :, 8:-8, 8:-8].sub(0.7).abs().max() < 1e-3
+    assert density[0, 0, 16:-16, 16:-16].sub(1.0).abs().max() < 0.05  # ~1 inside a regular grid
+    # far from every point the fill shrinks to shrink_to (0 here) and the density to ~0
+    assert float(fill[1, 0, 24, -1]) < 0.1 and float(density[1, 0, 24, -1]) < 0.01
+    assert float(fill[1, 0, 24, 10]) == pytest.approx(0.7, abs=1e-3)

@@ -23,14 +23,17 @@ def toy():
     return SmoothDepthDataset(8, 64, 80, seed=0), SmoothDepthDataset(3, 64, 80, seed=1)
 
 
-def test_a_few_dozen_steps_reduce_the_loss(toy, tmp_path):
+@pytest.mark.parametrize("head, prior, factor", [("bins", "shard", 0.6), ("residual", "none", 0.8)])
+def test_a_few_dozen_steps_reduce_the_loss(toy, tmp_path, head, prior, factor):
+    # (the residual head with the toy's near-exact prior starts at its base, already near the GT:
+    # the no-prior variant, whose base is the points' fill, leaves it something to learn)
     train_set, _ = toy
-    cfg = TrainConfig(model="tiny", steps=30, batch_size=2, max_lr=3e-3, prior="shard", val_every=0, ckpt_every=0)
-    trainer = Trainer(cfg, train_set, None, tmp_path)
-    before = validate(trainer.model, train_set, "shard")
+    cfg = TrainConfig(model="tiny", steps=30, batch_size=2, max_lr=3e-3, prior=prior, val_every=0, ckpt_every=0)
+    trainer = Trainer(cfg, train_set, None, tmp_path, model_overrides={"head": head})
+    before = validate(trainer.model, train_set, prior)
     result = trainer.run()
-    after = validate(trainer.model, train_set, "shard")
-    assert after["loss"] < 0.6 * before["loss"]
+    after = validate(trainer.model, train_set, prior)
+    assert after["loss"] < factor * before["loss"]
     assert after["rmse"] < before["rmse"]
     assert np.mean(result["losses"][-6:]) < np.mean(result["losses"][:6])
     log = [json.loads(x) for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
@@ -170,3 +173,69 @@ def test_predict_reads_csv_zones(tmp_path):
     p.write_text("row,col,depth_m,u_px,v_px\n5,0,1.5,10,12\n")
     with pytest.raises(ValueError, match="line 2"):
         read_zones(p, 2, 2)
+
+
+def test_device_resolution_and_precision():
+    from dtofsim.model.device import autocast_dtype, resolve_device
+
+    assert resolve_device("cpu") == torch.device("cpu")
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    with pytest.raises(ValueError, match="'tpu'"):
+        resolve_device("tpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="CUDA is not available"):
+            resolve_device("cuda")
+    assert autocast_dtype(torch.device("cuda"), "auto") == torch.bfloat16  # mixed precision on CUDA
+    assert autocast_dtype(torch.device("cpu"), "auto") is None
+    assert autocast_dtype(torch.device("cpu"), "bf16") == torch.bfloat16
+    with pytest.raises(ValueError, match="fp16"):
+        autocast_dtype(torch.device("cpu"), "fp16")
+    with pytest.raises(ValueError, match="precision"):
+        TrainConfig(precision="fp8")
+
+
+def test_bf16_autocast_step_and_eval_on_cpu(toy, tmp_path):
+    train_set, val_set = toy
+    cfg = TrainConfig(model="tiny", steps=2, batch_size=2, prior="shard", val_every=0, ckpt_every=0,
+                      precision="bf16", channels_last=True)
+    result = Trainer(cfg, train_set, val_set, tmp_path).run()
+    assert all(np.isfinite(result["losses"])) and np.isfinite(result["val"]["rmse"])
+    model = build("tiny")
+    a = E.evaluate(model, val_set, "shard", baselines=False, precision="bf16")["model"]["rmse"]
+    b = E.evaluate(model, val_set, "shard", baselines=False, precision="fp32")["model"]["rmse"]
+    assert a == pytest.approx(b, rel=0.05)  # bf16 features, float32 base and propagation
+
+
+def test_loader_workers_and_precomputed_prior_change_nothing(tmp_path):
+    from dtofsim.model.prior import Indexed, batch_prior
+
+    ds = SmoothDepthDataset(4, 48, 64, seed=3, with_prior=False)
+    wrapped = Indexed(ds, "synthetic", seed=5)
+    item = wrapped[2]
+    plain = batch_prior({"depth": item["depth"][None], "index": item["index"][None]}, "synthetic", 5)
+    assert torch.equal(item["synthetic_prior"][None], plain)
+    assert torch.equal(wrapped[2]["synthetic_prior"], item["synthetic_prior"])  # cached, same map
+    # a batch precomputed with another seed is not used for this seed
+    other = batch_prior({k: v[None] for k, v in Indexed(ds, "synthetic", seed=6)[2].items()}, "synthetic", 5)
+    assert torch.equal(other, plain)
+    states = []
+    for workers in (0, 1):
+        cfg = TrainConfig(model="tiny", steps=3, batch_size=2, prior="synthetic", val_every=0, ckpt_every=0,
+                          seed=1, num_workers=workers)
+        t = Trainer(cfg, ds, None, tmp_path / f"w{workers}")
+        t.run()
+        states.append(t.model.state_dict())
+    for k in states[0]:
+        assert torch.equal(states[0][k], states[1][k]), k
+
+
+def test_cli_device_option_rejects_an_absent_cuda(toy, tmp_path, monkeypatch):
+    if torch.cuda.is_available():
+        pytest.skip("CUDA present: the error path is for machines without it")
+    from dtofsim.cli.train_cmd import train
+
+    _, val_set = toy
+    _patch_shards(monkeypatch, val_set)
+    r = CliRunner().invoke(train, ["--shards", str(tmp_path), "--steps", "1", "--prior", "none",
+                                   "--device", "cuda", "--out", str(tmp_path / "run")])
+    assert r.exit_code != 0 and "CUDA is not available" in r.output

@@ -46,7 +46,10 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
 
 
 def load_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[CompletionNet, dict[str, Any]]:
-    """(model in eval mode on `device`, checkpoint dict)."""
+    """(model in eval mode on `device` (auto | cpu | cuda[:N]), checkpoint dict)."""
+    from .device import resolve_device
+
+    device = resolve_device(device)
     state = load_checkpoint(path)
     model = CompletionNet(get_config(state["model_config"]))
     model.load_state_dict(state["model"])

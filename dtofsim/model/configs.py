@@ -10,7 +10,9 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
-__all__ = ["CONFIGS", "ModelConfig", "get_config"]
+__all__ = ["CONFIGS", "HEADS", "ModelConfig", "get_config"]
+
+HEADS = ("residual", "bins")
 
 
 @dataclass(frozen=True)
@@ -34,6 +36,12 @@ class ModelConfig:
         use_prior: whether the network takes the MDE prior (D_inv, D_rel); False = no-prior variant.
         mde_feature_channels: channels of optional external MDE features (0 = none; then the
             affinity branch sees features computed from D_inv instead).
+        head: "residual" (default): the network predicts a log-depth correction of the prior
+            aligned to the points (dtofsim.model.align), refined by CSPN at 1/2 resolution;
+            "bins": the AdaBins head predicts metric depth, refined by CSPN at full resolution
+            (the first implementation; checkpoints without this key load as "bins").
+        align_sigma_spacing: the base's normalised-convolution sigma in point spacings.
+        align_iters: Huber re-weightings of the base's affine fit.
     """
 
     name: str = "tiny"
@@ -51,6 +59,9 @@ class ModelConfig:
     sparse_dilation: int = 3
     use_prior: bool = True
     mde_feature_channels: int = 0
+    head: str = "residual"
+    align_sigma_spacing: float = 2.0
+    align_iters: int = 3
 
     def __post_init__(self) -> None:
         for name in ("rgb_channels", "rgb_blocks", "depth_channels"):
@@ -62,6 +73,11 @@ class ModelConfig:
             raise ValueError(f"ModelConfig.cspn_iters: must be even and >= 2 (T/2 is an output), got {self.cspn_iters}")
         if any(k % 2 == 0 or k < 3 for k in self.cspn_kernels):
             raise ValueError(f"ModelConfig.cspn_kernels: odd sizes >= 3 expected, got {self.cspn_kernels}")
+        if self.head not in HEADS:
+            raise ValueError(f"ModelConfig.head: {self.head!r}, choose one of {HEADS}")
+        if self.align_sigma_spacing <= 0 or self.align_iters < 0:
+            raise ValueError(f"ModelConfig: align_sigma_spacing > 0 and align_iters >= 0 expected, got "
+                             f"{self.align_sigma_spacing}, {self.align_iters}")
         if not 0 < self.min_depth_m < self.max_depth_m:
             raise ValueError(f"ModelConfig: need 0 < min_depth_m < max_depth_m, got {self.min_depth_m}, {self.max_depth_m}")
 
@@ -71,12 +87,14 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
-        """Inverse of `to_dict`; unknown keys are an error naming them."""
+        """Inverse of `to_dict`; unknown keys are an error naming them. A dict without "head" is
+        from a checkpoint of the first implementation and loads as the bins head."""
         known = {f.name for f in fields(cls)}
         unknown = set(d) - known
         if unknown:
             raise ValueError(f"ModelConfig: unknown keys {sorted(unknown)}")
-        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        kw: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        kw.setdefault("head", "bins")
         return cls(**kw)
 
 

@@ -23,23 +23,23 @@ def affinity_channels(kernels: tuple[int, ...]) -> int:
     return sum(k * k - 1 for k in kernels) + len(kernels) + 3
 
 
-def _neighbours(d: torch.Tensor, k: int) -> torch.Tensor:
-    """(B, 1, H, W) -> (B, k*k - 1, H, W) values of the off-centre neighbours (replicate border)."""
-    b, _, h, w = d.shape
-    p = k // 2
-    cols = F.unfold(F.pad(d, (p, p, p, p), mode="replicate"), k).view(b, k * k, h, w)
-    centre = (k * k) // 2
-    return torch.cat([cols[:, :centre], cols[:, centre + 1 :]], 1)
-
-
 def propagate(d0: torch.Tensor, affinity: torch.Tensor, k: int, steps: int) -> list[torch.Tensor]:
-    """Run `steps` CSPN steps with kernel k; returns [d^0, d^1, ..., d^steps]."""
+    """Run `steps` CSPN steps with kernel k; returns [d^0, d^1, ..., d^steps].
+
+    The k*k weights (neighbours w and centre c) are assembled once, so each step is one unfold,
+    one multiply and one sum (no per-step concatenation that drops the centre tap).
+    """
+    b, _, h, w_ = d0.shape
     w = affinity / (affinity.abs().sum(1, keepdim=True) + 1e-6)
     c = 1.0 - w.sum(1, keepdim=True)
+    centre = (k * k) // 2
+    full = torch.cat([w[:, :centre], c, w[:, centre:]], 1)
+    p = k // 2
     out = [d0]
     d = d0
     for _ in range(steps):
-        d = c * d + (w * _neighbours(d, k)).sum(1, keepdim=True)
+        cols = F.unfold(F.pad(d, (p, p, p, p), mode="replicate"), k).view(b, k * k, h, w_)
+        d = (full * cols).sum(1, keepdim=True)
         out.append(d)
     return out
 

@@ -24,6 +24,8 @@ __all__ = ["DepthEncoder", "RGBEncoder"]
 class RGBEncoder(nn.Module):
     """(B, 3, H, W) in [0, 1] -> five feature maps at 1/2 ... 1/32."""
 
+    mean: torch.Tensor
+    std: torch.Tensor
     # ImageNet statistics: a fixed input normalisation (no learnable parameters).
     MEAN = (0.485, 0.456, 0.406)
     STD = (0.229, 0.224, 0.225)
@@ -48,27 +50,33 @@ class RGBEncoder(nn.Module):
 
 
 class DepthEncoder(nn.Module):
-    """{S, mask(S), [D_inv, D_rel]} -> five feature maps at 1/2 ... 1/32 (CBAM after each)."""
+    """{S, mask(S), [D_inv, D_rel]} -> five feature maps at 1/2 ... 1/32 (CBAM after each).
 
-    def __init__(self, cfg: ModelConfig):
+    The residual head passes its own channels instead (net.py): the points relative to the base
+    and the dense base encoding (`sparse_in`, `prior_in` set their widths).
+    """
+
+    def __init__(self, cfg: ModelConfig, sparse_in: int = 2, prior_in: int | None = None):
         super().__init__()
         ch = cfg.depth_channels
-        self.use_prior = cfg.use_prior
+        prior_in = (2 if cfg.use_prior else 0) if prior_in is None else prior_in
+        self.use_prior = prior_in > 0
         k, r = cfg.sparse_kernel, cfg.sparse_dilation
-        if cfg.use_prior:
+        if self.use_prior:
             half = max(ch[0] // 2, 4)
-            self.sparse0 = LargeKernelDilated(2, half, k, r, stride=2)
-            self.prior0 = ConvBNAct(2, half, 3, 2)
+            self.sparse0 = LargeKernelDilated(sparse_in, half, k, r, stride=2)
+            self.prior0 = ConvBNAct(prior_in, half, 3, 2)
             self.fuse0 = ConvBNAct(2 * half, ch[0], 1)
         else:
-            self.sparse0 = LargeKernelDilated(2, ch[0], k, r, stride=2)
+            self.sparse0 = LargeKernelDilated(sparse_in, ch[0], k, r, stride=2)
         self.att0 = CBAM(ch[0])
         self.down = nn.ModuleList(
             nn.Sequential(LargeKernelDilated(ch[i - 1], ch[i], 5, 2, stride=2), CBAM(ch[i])) for i in range(1, 5)
         )
 
     def forward(self, sparse: torch.Tensor, prior: torch.Tensor | None) -> list[torch.Tensor]:
-        s = torch.cat([sparse, (sparse > 0).to(sparse.dtype)], 1)
+        """sparse: (B,1,H,W) metric map (its mask is appended) or the residual head's point channels."""
+        s = torch.cat([sparse, (sparse > 0).to(sparse.dtype)], 1) if sparse.shape[1] == 1 else sparse
         x = self.sparse0(s)
         if self.use_prior:
             if prior is None:

@@ -84,6 +84,9 @@ def read_zones(path: str | Path, rows: int, cols: int) -> tuple[np.ndarray, np.n
 def complete(model: CompletionNet, rgb: np.ndarray, sparse: np.ndarray, mde_inv: np.ndarray | None = None,
              device: str | torch.device = "cpu") -> np.ndarray:
     """(H, W) float32 completed planar depth from uint8 RGB, a sparse map and an optional prior."""
+    from .device import resolve_device
+
+    device = resolve_device(device)
     x = torch.from_numpy(rgb.astype(np.float32) / 255.0).permute(2, 0, 1)[None].to(device)
     s = torch.from_numpy(np.asarray(sparse, np.float32))[None, None].to(device)
     p = None

@@ -36,10 +36,18 @@ def synthetic_prior(depth_m: np.ndarray, seed: int, sample_id: int) -> np.ndarra
 
 
 class Indexed(torch.utils.data.Dataset):
-    """Wraps a dataset so every item carries its position as "index" (seeds the synthetic prior)."""
+    """Wraps a dataset so every item carries its position as "index" (seeds the synthetic prior).
 
-    def __init__(self, dataset: Any):
+    With `prior_mode="synthetic"` the item also carries its synthetic prior ("synthetic_prior",
+    computed with `seed`, and "synthetic_prior_seed"), so DataLoader workers compute it in
+    parallel with the training step instead of the main process computing it per batch; the maps
+    are cached per process (the prior of a sample is the same every epoch).
+    """
+
+    def __init__(self, dataset: Any, prior_mode: str = "none", seed: int = 0, cache: bool = True):
         self.dataset = dataset
+        self.prior_mode, self.seed, self.cache = prior_mode, int(seed), cache
+        self._cache: dict[int, torch.Tensor] = {}
 
     def __len__(self) -> int:
         return len(self.dataset)
@@ -47,6 +55,15 @@ class Indexed(torch.utils.data.Dataset):
     def __getitem__(self, i: int) -> dict[str, Any]:
         item = dict(self.dataset[i])
         item.setdefault("index", torch.tensor(i))
+        if self.prior_mode == "synthetic":
+            sid = int(item["index"])
+            prior = self._cache.get(sid)
+            if prior is None:
+                prior = torch.from_numpy(synthetic_prior(item["depth"][0].float().numpy(), self.seed, sid))[None]
+                if self.cache:
+                    self._cache[sid] = prior
+            item["synthetic_prior"] = prior
+            item["synthetic_prior_seed"] = torch.tensor(self.seed)
         return item
 
 
@@ -72,6 +89,9 @@ def batch_prior(batch: dict[str, Any], mode: str, seed: int = 0) -> torch.Tensor
                 "prior); use --prior synthetic or --prior none"
             )
         return batch["mde_inv"].float()
+    pre = batch.get("synthetic_prior")
+    if pre is not None and bool((batch["synthetic_prior_seed"] == seed).all()):
+        return pre.float()  # computed by Indexed with the same function, seed and sample ids
     depth = batch["depth"].float()
     ids = batch.get("index")
     ids = ids.tolist() if isinstance(ids, torch.Tensor) else list(range(depth.shape[0]))

@@ -10,6 +10,11 @@ epoch e is a permutation drawn from `SeedSequence([seed, e])`, so a resumed run 
 batches the uninterrupted run would have seen. Model selection (best.pt) uses the validation
 split only.
 
+Speed (bench/train_small.py): the synthetic prior is computed by the dataset wrapper (in the
+DataLoader workers when `num_workers` > 0, overlapping the step, and cached), batches are
+prefetched, the model may run channels-last, and on CUDA under bfloat16 autocast
+(dtofsim.model.device); `device="auto"` picks CUDA when present.
+
 Run folder: last.pt (every `ckpt_every` steps and at the end), best.pt (lowest validation RMSE),
 metrics.jsonl (one JSON object per line: {"step", "split": "train"|"val", ...}), config.json.
 """
@@ -32,6 +37,7 @@ from .. import metrics as M
 from ..atomic import atomic_write_text
 from .checkpoint import load_checkpoint, save_checkpoint
 from .configs import get_config
+from .device import PRECISIONS, autocast, autocast_dtype, resolve_device
 from .loss import range_mask, silog_loss
 from .net import CompletionNet
 from .prior import PRIOR_MODES, Indexed, batch_prior
@@ -56,8 +62,10 @@ class TrainConfig:
         val_every: validate every N steps (and at the end); 0 = only at the end.
         ckpt_every: write last.pt every N steps (and at the end).
         val_max_items: validate on at most this many items (0 = all), first ones in order.
-        num_workers: DataLoader workers.
-        device: torch device string.
+        num_workers: DataLoader workers (each computes its items' synthetic prior).
+        device: auto | cpu | cuda | cuda:N (auto: CUDA when available).
+        precision: auto | fp32 | bf16 | fp16 autocast (auto: bf16 on CUDA, fp32 on the CPU).
+        channels_last: run the convolutions in channels-last memory format.
     """
 
     model: str = "tiny"
@@ -75,6 +83,8 @@ class TrainConfig:
     val_max_items: int = 0
     num_workers: int = 0
     device: str = "cpu"
+    precision: str = "auto"
+    channels_last: bool = False
 
     def __post_init__(self) -> None:
         if self.steps < 1:
@@ -83,6 +93,10 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.batch_size: must be >= 1, got {self.batch_size}")
         if self.prior not in PRIOR_MODES:
             raise ValueError(f"TrainConfig.prior: {self.prior!r}, choose one of {PRIOR_MODES}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"TrainConfig.precision: {self.precision!r}, choose one of {PRECISIONS}")
+        if self.num_workers < 0:
+            raise ValueError(f"TrainConfig.num_workers: must be >= 0, got {self.num_workers}")
 
 
 class EpochSampler(Sampler[list[int]]):
@@ -141,32 +155,38 @@ def progress(total: int, initial: int, desc: str) -> Any:
     )
 
 
-def _to(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
-    return {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+_MODEL_KEYS = ("rgb", "sparse", "depth", "max_range_m")
 
 
-def _inputs(batch: dict[str, Any], prior_mode: str, seed: int, device: torch.device) -> tuple:
+def _inputs(batch: dict[str, Any], prior_mode: str, seed: int, device: torch.device,
+            channels_last: bool = False) -> tuple:
     prior = batch_prior(batch, prior_mode, seed)
-    b = _to(batch, device)
+    nb = device.type == "cuda"
+    b = {k: batch[k].to(device, non_blocking=nb) for k in _MODEL_KEYS if k in batch}
     if prior is not None:
-        prior = prior.to(device)
-    return b["rgb"].float(), b["sparse"].float(), prior, b["depth"].float(), b.get("max_range_m")
+        prior = prior.to(device, non_blocking=nb)
+    rgb = b["rgb"].float()
+    if channels_last:
+        rgb = rgb.contiguous(memory_format=torch.channels_last)
+    return rgb, b["sparse"].float(), prior, b["depth"].float(), b.get("max_range_m")
 
 
 @torch.no_grad()
 def validate(model: CompletionNet, dataset: Dataset, prior_mode: str, seed: int = 0, batch_size: int = 4,
-             max_items: int = 0, device: str | torch.device = "cpu") -> dict[str, float]:
+             max_items: int = 0, device: str | torch.device = "cpu", precision: str = "auto") -> dict[str, float]:
     """Metrics (dtofsim.metrics, per image then averaged) and mean SILog loss on `dataset`."""
-    device = torch.device(device)
-    n = len(dataset) if max_items <= 0 else min(max_items, len(dataset))
-    loader = DataLoader(torch.utils.data.Subset(Indexed(dataset), range(n)), batch_size=batch_size, shuffle=False)
+    device = resolve_device(device)
+    n = len(dataset) if max_items <= 0 else min(max_items, len(dataset))  # type: ignore[arg-type]
+    ds = dataset if isinstance(dataset, Indexed) else Indexed(dataset)
+    loader = DataLoader(torch.utils.data.Subset(ds, range(n)), batch_size=batch_size, shuffle=False)
     was_training = model.training
     model.eval()
     per_image: list[dict[str, float]] = []
     losses = []
     for batch in loader:
         rgb, sparse, prior, gt, max_range = _inputs(batch, prior_mode, seed, device)
-        pred = model(rgb, sparse, prior)["depth"]
+        with autocast(device, precision):
+            pred = model(rgb, sparse, prior)["depth"].float()
         mask = range_mask(gt, max_range)
         if mask.any():
             losses.append(float(silog_loss(pred, gt, mask)))
@@ -184,16 +204,20 @@ class Trainer:
     def __init__(self, cfg: TrainConfig, train_set: Dataset, val_set: Dataset | None, out_dir: str | Path,
                  resume: bool = False, model_overrides: dict[str, Any] | None = None):
         self.cfg = cfg
-        self.train_set = Indexed(train_set)
-        self.val_set = None if val_set is None else Indexed(val_set)
+        self.train_set = Indexed(train_set, cfg.prior, cfg.seed)
+        self.val_set = None if val_set is None else Indexed(val_set, cfg.prior, cfg.seed)
         self.out = Path(out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
-        self.device = torch.device(cfg.device)
+        self.device = resolve_device(cfg.device)
+        dtype = autocast_dtype(self.device, cfg.precision)
+        self.scaler = torch.amp.GradScaler(self.device.type, enabled=dtype == torch.float16)
         overrides = dict(model_overrides or {})
         overrides.setdefault("use_prior", cfg.prior != "none")
         torch.manual_seed(cfg.seed)
         self.model_cfg = get_config(cfg.model, **overrides)
         self.model = CompletionNet(self.model_cfg).to(self.device)
+        if cfg.channels_last:
+            self.model = self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.max_lr, weight_decay=cfg.weight_decay)
         self.sched = torch.optim.lr_scheduler.OneCycleLR(
             self.opt, max_lr=cfg.max_lr, total_steps=cfg.steps, div_factor=cfg.div_factor,
@@ -218,6 +242,8 @@ class Trainer:
         self.model.load_state_dict(state["model"])
         self.opt.load_state_dict(state["optimizer"])
         self.sched.load_state_dict(state["scheduler"])
+        if state.get("scaler"):
+            self.scaler.load_state_dict(state["scaler"])
         self.step = int(state["step"])
         self.best = float(state.get("best_val_rmse", math.inf))
 
@@ -226,6 +252,7 @@ class Trainer:
             "model_config": self.model_cfg.to_dict(), "model": self.model.state_dict(),
             "optimizer": self.opt.state_dict(), "scheduler": self.sched.state_dict(),
             "step": self.step, "best_val_rmse": self.best, "train_config": asdict(self.cfg),
+            "scaler": self.scaler.state_dict(),
         }
 
     def _log(self, record: dict[str, Any]) -> None:
@@ -236,7 +263,7 @@ class Trainer:
         if self.val_set is None:
             return None
         m = validate(self.model, self.val_set, self.cfg.prior, self.cfg.seed, self.cfg.batch_size,
-                     self.cfg.val_max_items, self.device)
+                     self.cfg.val_max_items, self.device, self.cfg.precision)
         self._log({"step": self.step, "split": "val", **m})
         if math.isfinite(m["rmse"]) and m["rmse"] < self.best:
             self.best = m["rmse"]
@@ -245,17 +272,21 @@ class Trainer:
 
     def train_step(self, batch: dict[str, Any]) -> float | None:
         """One optimisation step; returns the loss (None when no pixel was in range)."""
-        rgb, sparse, prior, gt, max_range = _inputs(batch, self.cfg.prior, self.cfg.seed, self.device)
+        rgb, sparse, prior, gt, max_range = _inputs(batch, self.cfg.prior, self.cfg.seed, self.device,
+                                                    self.cfg.channels_last)
         mask = range_mask(gt, max_range)
         if not mask.any():
             self.sched.step()
             return None
-        pred = self.model(rgb, sparse, prior)["depth"]
-        loss = silog_loss(pred, gt, mask)
+        with autocast(self.device, self.cfg.precision):
+            pred = self.model(rgb, sparse, prior)["depth"]
+        loss = silog_loss(pred.float(), gt, mask)
         self.opt.zero_grad(set_to_none=True)
-        loss.backward()
+        self.scaler.scale(loss).backward()
+        self.scaler.unscale_(self.opt)
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
-        self.opt.step()
+        self.scaler.step(self.opt)
+        self.scaler.update()
         self.sched.step()
         return float(loss.detach())
 
@@ -263,7 +294,10 @@ class Trainer:
         """Train from the current step to cfg.steps; returns final losses and validation metrics."""
         cfg = self.cfg
         sampler = EpochSampler(len(self.train_set), cfg.batch_size, cfg.seed, cfg.steps, self.step)
-        loader = DataLoader(self.train_set, batch_sampler=sampler, num_workers=cfg.num_workers)
+        workers = cfg.num_workers
+        loader = DataLoader(self.train_set, batch_sampler=sampler, num_workers=workers,
+                            pin_memory=self.device.type == "cuda", persistent_workers=workers > 0,
+                            prefetch_factor=4 if workers > 0 else None)
         self.model.train()
         losses: list[float] = []
         val = None
