@@ -107,6 +107,7 @@ def generate(config, sensor, source, frames, seed, out_dir, resolution, shard_si
 
     ctx = click.get_current_context()
     resolved_from_file = config is not None
+    values = dict(ctx.params)
     if config is not None:
         values = _merge_config(ctx, config)
         (sensor, source, frames, seed, out_dir, resolution, shard_size, workers, engine, address, preset, components,
@@ -130,10 +131,7 @@ def generate(config, sensor, source, frames, seed, out_dir, resolution, shard_si
             preset=preset or "depthor++", components=components, datasets_file=datasets_file,
             compression=compression, keep_histogram=not no_histogram, spp=spp, views=views, units_to_m=units_to_m,
         )
-        job = resolved_job({"sensor": sensor, "source": source, "frames": frames, "seed": seed, "resolution": resolution,
-                            "shard_size": shard_size, "preset": preset, "components": components,
-                            "datasets_file": datasets_file, "compression": compression, "no_histogram": no_histogram,
-                            "spp": spp, "views": views, "units_to_m": units_to_m})
+        job = resolved_job(values)
         # a job-file run records its canonical command, so rerunning the stored job writes the same bytes
         command = canonical_command(job) if resolved_from_file else _command_line(ctx)
         man = run_generate(spec, out_dir, workers=workers, engine=engine, address=address, resume=resume,

@@ -43,7 +43,7 @@ def test_job_file_then_the_manifest_reproduces_the_bytes(tmp_path: Path, monkeyp
     man = Manifest.load(a)
     assert verify(a).ok and man.frames_total == 3 and man.job["compression"] == "gzip"
     job = man.resolved_job
-    assert job is not None and sorted(job) == sorted(CONTENT_KEYS)
+    assert job is not None and set(CONTENT_KEYS) <= set(job) and not set(job) & {"out", "workers", "quiet", "config"}
     assert job["seed"] == 4 and job["resolution"] == "48x36" and job["components"] == ["od", "ra"]
     assert man.commands == [canonical_command(job)] and "--out" not in man.commands[0]
     # regenerate from the stored job alone, elsewhere: byte-identical shards

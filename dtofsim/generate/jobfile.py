@@ -80,14 +80,17 @@ def load_job_file(path: str | Path, allowed: set[str]) -> dict[str, Any]:
 
 
 def resolved_job(values: dict[str, Any]) -> dict[str, Any]:
-    """The content options of a run as JSON values (what the manifest stores)."""
+    """The content options of a run (every option but `RUN_KEYS` and `config`) as JSON values,
+    paths absolute: what the manifest stores. `CONTENT_KEYS` come first, options added later after."""
+    keys = [k for k in CONTENT_KEYS if k in values]
+    keys += sorted(k for k in values if k not in CONTENT_KEYS and k not in RUN_KEYS and k not in ("config", "out_dir"))
     out: dict[str, Any] = {}
-    for key in CONTENT_KEYS:
-        value = values.get(key)
+    for key in keys:
+        value = values[key]
         if key == "resolution" and value is not None:
             value = f"{value[0]}x{value[1]}"
-        elif key == "components" and value is not None:
-            value = list(value)
+        elif isinstance(value, tuple | set):
+            value = sorted(value) if isinstance(value, set) else list(value)
         elif (key == "datasets_file" and value is not None) or (
                 key == "sensor" and isinstance(value, str) and value.endswith(".toml")):
             value = str(Path(value).resolve())
@@ -100,8 +103,8 @@ def resolved_job(values: dict[str, Any]) -> dict[str, Any]:
 def canonical_command(job: dict[str, Any]) -> str:
     """`dtofsim generate` with the resolved job's options in a fixed order (no --out, no run options)."""
     parts = ["dtofsim", "generate"]
-    for key in CONTENT_KEYS:
-        value = job.get(key)
+    order = [k for k in CONTENT_KEYS if k in job] + sorted(k for k in job if k not in CONTENT_KEYS)
+    for key, value in ((k, job[k]) for k in order):
         if value is None or value is False or (key, value) in (("views", "fixed"), ("units_to_m", 1.0)):
             continue
         opt = "--" + key.replace("_", "-")
