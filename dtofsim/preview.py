@@ -17,9 +17,9 @@ from .labels import ACCURATE, LABELS, MISSING_CODES
 from .measurement import Measurement
 from .sim.geometry import nearest_pixel
 
-__all__ = ["default_zone", "preview_index", "preview_panel", "zone_corners"]
+__all__ = ["default_zone", "plot_histogram", "preview_index", "preview_panel", "zone_corners"]
 
-_MISSING_COLOURS = ["#9e9e9e", "#5c6bc0", "#26a69a", "#8d6e63", "#b0bec5"]
+_MISSING_COLOURS = ["#9e9e9e", "#5c6bc0", "#26a69a", "#8d6e63", "#b0bec5", "#4dd0e1", "#37474f"]
 _WRONG_COLOURS = ["#e53935", "#fb8c00", "#d81b60", "#8e24aa", "#fdd835", "#6d4c41"]
 
 
@@ -62,8 +62,11 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
                   title: str | None = None, bin_width_m: float | None = None) -> Path:
     """Write a six-panel PNG of one frame and its measurement; returns the path.
 
-    `zone` = (row, col) of the histogram to plot (default `default_zone`); `bin_width_m` labels
-    the histogram axis in metres when given.
+    `zone` = (row, col) of the histogram to plot (default `default_zone`). `bin_width_m` (the
+    profile's `histogram.bin_m`) puts the histogram on a range axis in metres, bin b centred at
+    (b + ½)·bin_m as the simulator bins it, with bin numbers on a secondary axis; `simulate
+    --preview` and shard previews both pass it. The figure is sized from the image's aspect
+    ratio, so panels fill it at any zone grid.
     """
     import matplotlib
 
@@ -71,6 +74,7 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
     import matplotlib.pyplot as plt
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.patches import Patch
+    from matplotlib.ticker import MaxNLocator
 
     m = measurement
     rows, cols = m.shape
@@ -87,10 +91,20 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
     uv = m.uv.reshape(-1, 2)
     valid = m.valid.reshape(-1)
     labels = m.label.reshape(-1)
-    marker = max(2.0, 2400.0 / (rows * cols) ** 0.9)
+    # Marker area in points²: about a third of a zone cell's width on the 4.4-inch-wide image panel.
+    cell_pt = 4.4 * 72 / max(cols, 1)
+    marker = float(np.clip((0.45 * cell_pt) ** 2, 4.0, 120.0))
 
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8.5), constrained_layout=True)
-    ax = axes[0, 0]
+    col_in = 4.4  # one panel column, inches
+    img_in = col_in * min(max(h / w, 0.4), 1.4)
+    fig = plt.figure(figsize=(3 * col_in + 1.2, img_in + 4.6 + (0.4 if title else 0.0)), layout="constrained")
+    gs = fig.add_gridspec(2, 3, height_ratios=[img_in + 0.5, 4.6])
+    ax_rgb, ax_gt, ax_sparse = (fig.add_subplot(gs[0, i]) for i in range(3))
+    left = gs[1, 0].subgridspec(2, 1, height_ratios=[3.0, 1.6])
+    ax_lab, ax_leg = fig.add_subplot(left[0]), fig.add_subplot(left[1])
+    ax_hist, ax_txt = fig.add_subplot(gs[1, 1]), fig.add_subplot(gs[1, 2])
+
+    ax = ax_rgb
     ax.imshow(frame.rgb)
     corners = zone_corners(m.uv)
     if corners is not None:
@@ -100,26 +114,28 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
         lines = [*corners, *corners.transpose(1, 0, 2)]  # rows of corners, then columns
         ax.add_collection(LineCollection(lines, colors="w", linewidths=lw, alpha=0.6))
     pc = [colours.get(int(c), "k") for c in labels]
-    ax.scatter(uv[valid, 0], uv[valid, 1], s=marker, c=[pc[i] for i in np.flatnonzero(valid)], edgecolors="k", linewidths=0.3)
+    ax.scatter(uv[valid, 0], uv[valid, 1], s=marker, c=[pc[i] for i in np.flatnonzero(valid)], edgecolors="k",
+               linewidths=0.3)
     ax.scatter(uv[~valid, 0], uv[~valid, 1], s=marker, marker="x", c="w", linewidths=0.8)
     zu, zv = m.uv[zone]
-    ax.scatter([zu], [zv], s=marker * 4, facecolors="none", edgecolors="yellow", linewidths=1.5)
-    ax.set(xlim=(-0.5, w - 0.5), ylim=(h - 0.5, -0.5), title="RGB, zone grid, points (x: no return)")
+    ax.scatter([zu], [zv], s=max(marker * 4, 40.0), facecolors="none", edgecolors="yellow", linewidths=1.5)
+    ax.set(xlim=(-0.5, w - 0.5), ylim=(h - 0.5, -0.5))
+    ax.set_title(f"RGB, {rows}×{cols} zones (×: no return)", fontsize=10)
 
-    ax = axes[0, 1]
-    im = ax.imshow(gt, cmap="turbo", vmin=vmin, vmax=vmax)
-    fig.colorbar(im, ax=ax, label="planar depth (m)", shrink=0.8)
-    ax.set_title("ground-truth depth")
+    ax = ax_gt
+    ax.imshow(gt, cmap="turbo", vmin=vmin, vmax=vmax)
+    ax.set_title("ground-truth planar depth", fontsize=10)
 
-    ax = axes[0, 2]
+    ax = ax_sparse
     ax.imshow(frame.rgb.mean(-1), cmap="gray", alpha=0.35, vmin=0, vmax=255)
     ok = valid & np.isfinite(m.depth.reshape(-1))
-    sc = ax.scatter(uv[ok, 0], uv[ok, 1], c=m.depth.reshape(-1)[ok], cmap="turbo", vmin=vmin, vmax=vmax, s=marker * 1.5,
-                    edgecolors="k", linewidths=0.3)
-    fig.colorbar(sc, ax=ax, label="zone depth (m)", shrink=0.8)
-    ax.set(xlim=(-0.5, w - 0.5), ylim=(h - 0.5, -0.5), title=f"sparse depth ({int(ok.sum())}/{rows * cols} zones)")
+    sc = ax.scatter(uv[ok, 0], uv[ok, 1], c=m.depth.reshape(-1)[ok], cmap="turbo", vmin=vmin, vmax=vmax,
+                    s=marker * 1.5, edgecolors="k", linewidths=0.3)
+    ax.set(xlim=(-0.5, w - 0.5), ylim=(h - 0.5, -0.5))
+    ax.set_title(f"zone depth ({int(ok.sum())}/{rows * cols} valid)", fontsize=10)
+    fig.colorbar(sc, ax=[ax_gt, ax_sparse], label="planar depth (m), both panels", shrink=0.9, pad=0.02)
 
-    ax = axes[1, 0]
+    ax = ax_lab
     codes = sorted(LABELS)
     cmap = ListedColormap([colours[c] for c in codes])
     norm = BoundaryNorm(np.arange(len(codes) + 1) - 0.5, len(codes))
@@ -127,29 +143,28 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
     grid = np.vectorize(lambda c: index_of.get(int(c), 0))(m.label)
     ax.imshow(grid, cmap=cmap, norm=norm, interpolation="nearest")
     ax.add_patch(matplotlib.patches.Rectangle((zone[1] - 0.5, zone[0] - 0.5), 1, 1, fill=False, ec="yellow", lw=2))
+    ax.set_title("zone labels (dtofsim.LABELS)", fontsize=10)
+    ax.set_xlabel("zone column", fontsize=8)
+    ax.set_ylabel("zone row", fontsize=8)
+    ax.tick_params(labelsize=8)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     present = [c for c in codes if (m.label == c).any()]
-    handles = [Patch(color=colours[c], label=f"{c}: {LABELS[c]} ({int((m.label == c).sum())})") for c in present]
-    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, frameon=False)
-    ax.set_title("zone labels (dtofsim.LABELS)")
-    ax.set_xlabel("zone column")
-    ax.set_ylabel("zone row")
+    handles = [Patch(color=colours[c], label=_wrap(f"{c}: {LABELS[c]} ({int((m.label == c).sum())})", 58))
+               for c in present]
+    ax_leg.axis("off")
+    ax_leg.legend(handles=handles, loc="upper center", fontsize=7, frameon=False, borderaxespad=0.0,
+                  ncol=2 if len(handles) > 5 else 1, handlelength=1.2, columnspacing=0.8)
 
-    ax = axes[1, 1]
+    label_text = LABELS.get(int(m.label[zone]), "?")
     if m.histogram is not None:
-        hist = np.asarray(m.histogram[zone], np.float64)
-        x = np.arange(hist.size) * (bin_width_m or 1.0)
-        ax.step(x, hist, where="mid", color="C0")
-        if np.isfinite(m.range[zone]) and bin_width_m:
-            ax.axvline(float(m.range[zone]), color="C3", ls="--", label=f"reported range {float(m.range[zone]):.3f} m")
-            ax.legend(fontsize=8)
-        ax.set_xlabel("range (m)" if bin_width_m else "bin")
-        ax.set_ylabel("photon counts")
+        plot_histogram(ax_hist, m.histogram[zone], float(m.range[zone]), bin_width_m)
     else:
-        ax.text(0.5, 0.5, "no histogram stored", ha="center", va="center", transform=ax.transAxes)
-    ax.set_title(f"zone ({zone[0]}, {zone[1]}) histogram, label {int(m.label[zone])}: {LABELS.get(int(m.label[zone]), '?')}",
-                 fontsize=9)
+        ax_hist.text(0.5, 0.5, "no histogram stored", ha="center", va="center", transform=ax_hist.transAxes)
+    ax_hist.set_title(_wrap(f"zone ({zone[0]}, {zone[1]}) histogram: {int(m.label[zone])} {label_text}", 48),
+                      fontsize=9)
 
-    ax = axes[1, 2]
+    ax = ax_txt
     ax.axis("off")
     gt_at = _gt_at(frame, m)
     err = np.abs(m.depth - gt_at)[m.valid & np.isfinite(gt_at)]
@@ -159,10 +174,10 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
         f"valid {int(m.valid.sum())}, wrong {int(m.wrong.sum())}, missing {int((~m.valid).sum())}",
         f"|zone − GT at its pixel|: median {np.median(err):.3f} m" if err.size else "no valid zone on GT",
     ]
-    text = "\n".join(lines) + ("\n\n" + _wrap(m.config, 70) if m.config else "")
-    ax.text(0.0, 1.0, text, va="top", ha="left", fontsize=8, family="monospace", transform=ax.transAxes)
+    text = "\n".join(_wrap(line, 60) for line in lines) + ("\n\n" + _wrap(m.config, 60) if m.config else "")
+    ax.text(0.0, 1.0, text, va="top", ha="left", fontsize=7.5, family="monospace", transform=ax.transAxes)
     if title:
-        fig.suptitle(title)
+        fig.suptitle(title, fontsize=12)
     out = Path(out_path)
     try:
         with atomic_output(out, suffix=".png") as tmp:
@@ -170,6 +185,27 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
     finally:
         plt.close(fig)
     return out
+
+
+def plot_histogram(ax, hist: np.ndarray, range_m: float, bin_width_m: float | None) -> None:
+    """One zone's histogram on `ax`: against range in metres (bin b centred at (b + ½)·bin_m, as
+    `sim.histogram.splat_returns` bins it) with bin numbers on a secondary top axis, and the
+    reported range as a dashed line; against bin numbers only when no bin width is known."""
+    hist = np.asarray(hist, np.float64)
+    if bin_width_m:
+        bm = float(bin_width_m)
+        ax.step((np.arange(hist.size) + 0.5) * bm, hist, where="mid", color="C0")
+        if np.isfinite(range_m):
+            ax.axvline(range_m, color="C3", ls="--", label=f"reported {range_m:.3f} m")
+            ax.legend(fontsize=8, loc="upper right")
+        ax.set_xlabel("range (m)")
+        sec = ax.secondary_xaxis("top", functions=(lambda r: r / bm - 0.5, lambda b: (b + 0.5) * bm))
+        sec.set_xlabel("bin", fontsize=8)
+        sec.tick_params(labelsize=8)
+    else:  # no profile to convert with: bins only, said on the axis
+        ax.step(np.arange(hist.size), hist, where="mid", color="C0")
+        ax.set_xlabel("bin (bin width unknown)")
+    ax.set_ylabel("photon counts")
 
 
 def _gt_at(frame: Frame, m: Measurement) -> np.ndarray:

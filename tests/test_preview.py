@@ -57,3 +57,93 @@ def test_preview_cli_from_shards(tmp_path):
     bad = runner.invoke(main, ["preview", str(tmp_path / "d"), "--index", "9", "--out", str(tmp_path / "b.png")])
     assert bad.exit_code != 0 and "out of range" in bad.output
     assert not (tmp_path / "b.png").exists()
+
+
+def test_histogram_axis_is_range_in_metres_with_bins_on_top():
+    """Issue 15 item 8: one axis for both preview paths; bin b is centred at (b + ½)·bin_m, as the
+    simulator bins returns."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from dtofsim.preview import plot_histogram
+
+    fig, ax = plt.subplots()
+    try:
+        plot_histogram(ax, np.arange(10.0), 0.8, bin_width_m=0.1)
+        x = ax.lines[0].get_xdata()
+        np.testing.assert_allclose(x, (np.arange(10) + 0.5) * 0.1)
+        assert ax.get_xlabel() == "range (m)" and ax.lines[1].get_xdata()[0] == pytest.approx(0.8)
+        assert [c.get_xlabel() for c in ax.child_axes] == ["bin"]
+        fig.clf()
+        ax = fig.add_subplot()
+        plot_histogram(ax, np.arange(10.0), 0.8, bin_width_m=None)
+        assert ax.get_xlabel() == "bin (bin width unknown)"
+    finally:
+        plt.close(fig)
+
+
+def test_simulate_preview_and_shard_preview_share_the_metre_axis(tmp_path, monkeypatch):
+    import dtofsim.preview as pv
+
+    seen: list = []
+    real = pv.preview_panel
+
+    def spy(frame, m, out, zone=None, title=None, bin_width_m=None):
+        seen.append(bin_width_m)
+        return real(frame, m, out, zone=zone, title=title, bin_width_m=bin_width_m)
+
+    monkeypatch.setattr(pv, "preview_panel", spy)
+    runner = CliRunner()
+    res = runner.invoke(main, ["simulate", "--sensor", "tmf8829-16x16", "--source", "synthetic", "--resolution", "80x60",
+                               "--preview", str(tmp_path / "s.png")])
+    assert res.exit_code == 0, res.output
+    spec = GenerateSpec(sensor="tmf8829-16x16", source="synthetic", frames=1, seed=0, resolution=(80, 60))
+    run_generate(spec, tmp_path / "d", progress=False, command="")
+    res = runner.invoke(main, ["preview", str(tmp_path / "d"), "--index", "0", "--out", str(tmp_path / "p.png")])
+    assert res.exit_code == 0, res.output
+    bin_m = load_profile("tmf8829-16x16").histogram.bin_m
+    assert seen == [pytest.approx(bin_m), pytest.approx(bin_m)]
+
+
+@pytest.mark.parametrize("sensor", ["vl53l5cx", "tmf8829-16x16", "l515-30x40"])
+def test_panel_fills_the_figure_without_overlapping_titles(tmp_path, sensor):
+    """The figure follows the image's aspect (no band of white), and no two titles or axis
+    labels overlap at 8×8, 16×16 or 30×40 zones."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    frame = synthetic_frame(7, 160, 120)
+    profile = load_profile(sensor)
+    m = simulate(frame, profile, seed=0, sample_id=0)
+    figs: list = []
+    real_close = plt.close
+    monkey = pytest.MonkeyPatch()
+    monkey.setattr(plt, "close", lambda fig=None: figs.append(fig))
+    try:
+        preview_panel(frame, m, tmp_path / "p.png", title=f"a title for {sensor}", bin_width_m=profile.histogram.bin_m)
+    finally:
+        monkey.undo()
+    fig = figs[0]
+    try:
+        renderer = fig.canvas.get_renderer()
+        titled = [a for a in fig.axes if a.get_title()]
+        assert len(titled) == 5  # RGB, GT, zone depth, labels, histogram (the sixth is the summary text)
+        texts = [a.title for a in titled] + [fig.get_suptitle() and fig._suptitle]
+        texts += [c.xaxis.label for a in titled for c in a.child_axes]  # the histogram's "bin" axis
+        boxes = [t.get_window_extent(renderer) for t in texts if t]
+        assert len(boxes) == 7
+        for i, a in enumerate(boxes):
+            for b in boxes[i + 1:]:
+                assert not a.overlaps(b), (a, b)
+        fw, fh = fig.bbox.width, fig.bbox.height
+        for a in boxes:  # nothing cut at the figure's edges
+            assert a.x0 >= 0 and a.x1 <= fw and a.y1 <= fh
+        img = imread(tmp_path / "p.png")[..., :3]
+        blank_rows = (img.min(axis=(1, 2)) > 0.99).mean()  # rows that are white from edge to edge
+        assert blank_rows < 0.09, blank_rows  # the earlier layout: 0.135
+    finally:
+        real_close(fig)
