@@ -134,6 +134,12 @@ def test_cli_export_and_convert(tmp_path):
     assert r.exit_code == 0, r.output
     r = CliRunner().invoke(main, ["shards", "verify", str(tmp_path / "g")])
     assert r.exit_code == 0 and "ok" in r.output, r.output
+    # a CLI-generated directory's stored job follows the conversion
+    r = CliRunner().invoke(main, ["generate", "--sensor", "vl53l5cx", "--source", "synthetic", "--frames", "1", "--seed", "0",
+                                  "--resolution", "32x24", "--out", str(tmp_path / "c"), "-q"])
+    assert r.exit_code == 0, r.output
+    convert_shards(tmp_path / "c", tmp_path / "cg", "lzf")
+    assert Manifest.load(tmp_path / "cg").resolved_job == {**Manifest.load(tmp_path / "c").resolved_job, "compression": "lzf"}
 
 
 def test_shards_convert_keeps_arrays_and_verifies(tmp_path):
@@ -143,6 +149,7 @@ def test_shards_convert_keeps_arrays_and_verifies(tmp_path):
     old = Manifest.load(src)
     assert man.job == {**old.job, "compression": "gzip"} and man.job_id != old.job_id
     assert man.commands[-1].startswith("dtofsim shards convert") and len(man.shards) == len(old.shards)
+    assert man.resolved_job is None  # run_generate without the CLI stores none; the CLI run below does
     assert verify(out).ok
     for name in old.shards:
         with open_shard(src / name) as a, open_shard(out / name) as b:
