@@ -3,12 +3,14 @@ fitting a profile to real captures."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import click
 
 from dtofsim.profile import ProfileError, field_table, list_profiles, load_profile
 
 
-def _table(rows: list[tuple[str, ...]], header: tuple[str, ...]) -> str:
+def _table(rows: Sequence[tuple[str, ...]], header: tuple[str, ...]) -> str:
     widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
     widths[-1] = 0  # last column runs free
     line = lambda r: "  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()  # noqa: E731

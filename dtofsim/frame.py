@@ -65,8 +65,8 @@ class Frame:
             _fail("depth", f"expected a float array in metres, got dtype {depth.dtype}", src)
         depth = depth.astype(np.float32, copy=True)
         if np.isinf(depth).any():
-            n = int(np.isinf(depth).sum())
-            _fail("depth", f"{n} infinite values (use 0 or NaN for unknown depth)", src)
+            count = int(np.isinf(depth).sum())
+            _fail("depth", f"{count} infinite values (use 0 or NaN for unknown depth)", src)
         neg = depth < 0
         if neg.any():
             _fail("depth", f"{int(neg.sum())} negative values, minimum {float(depth[neg].min()):.4g} m", src)

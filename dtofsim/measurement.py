@@ -70,7 +70,7 @@ class Measurement:
     @property
     def shape(self) -> tuple[int, int]:
         """(rows, cols) of the zone grid."""
-        return tuple(self.depth.shape)  # type: ignore[return-value]
+        return tuple(self.depth.shape)
 
     @property
     def wrong(self) -> np.ndarray:

@@ -55,7 +55,8 @@ LASER_ID = "dtofsim_laser"
 def _rotation_matrix(rotation_deg: Any) -> np.ndarray:
     from dtofsim.sim.geometry import rotation_matrix
 
-    return rotation_matrix(tuple(float(a) for a in rotation_deg))
+    ax, ay, az = (float(a) for a in rotation_deg)
+    return rotation_matrix((ax, ay, az))
 
 
 @lru_cache(maxsize=32)

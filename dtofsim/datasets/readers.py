@@ -172,7 +172,7 @@ def read_mask(path: Path | str) -> np.ndarray:
     path = Path(path)
     img = read_depth(path) if path.suffix.lower() in (".npy", ".exr", ".pfm") else _imread(path)
     img = np.asarray(img)
-    return img.any(axis=2) if img.ndim == 3 else img > 0
+    return np.asarray(img.any(axis=2) if img.ndim == 3 else img > 0)
 
 
 def read_intrinsics_file(path: Path | str) -> np.ndarray:

@@ -23,8 +23,10 @@ __all__ = ["available", "region_sums"]
 
 try:  # numba is a dependency; keep the numpy path working if a platform lacks it
     import numba
+
+    _HAVE_NUMBA = True
 except ImportError:  # pragma: no cover - exercised only where numba is missing
-    numba = None
+    _HAVE_NUMBA = False
 
 _LN2 = math.log(2.0)
 _INV_LN2 = 1.0 / _LN2
@@ -33,10 +35,10 @@ _MAX_A = 64.0  # weights below e^(−64) ≈ 1.6e-28 are taken as e^(−64): an 
 
 def available() -> bool:
     """Whether the fused kernel can run (numba importable)."""
-    return numba is not None
+    return _HAVE_NUMBA
 
 
-if numba is not None:
+if _HAVE_NUMBA:
     _jit = numba.njit(fastmath=True, error_model="numpy", cache=True)
 
     @_jit
@@ -154,7 +156,7 @@ def region_sums(d: np.ndarray, r: np.ndarray, p: np.ndarray, alpha: float, eps: 
     dtype "float64" (exact to ~1e-14 relative) or "float32" (16 SIMD lanes instead of 8, about
     2.5× faster; S within ~2e-6 relative of the float64 result).
     """
-    if numba is None:
+    if not _HAVE_NUMBA:
         raise RuntimeError("the fused detector kernel needs numba (pip install numba)")
     dt = {"float64": np.float64, "float32": np.float32}.get(str(dtype))
     if dt is None:
@@ -165,7 +167,8 @@ def region_sums(d: np.ndarray, r: np.ndarray, p: np.ndarray, alpha: float, eps: 
     serial, parallel = (_serial, _parallel) if dt is np.float64 else (_serial32, _rows32)
     if threads > 1:
         prev = numba.get_num_threads()
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        # numba.config sets its options through globals() at import, so its inline types lack them.
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
         try:
             return parallel(*args)
         finally:

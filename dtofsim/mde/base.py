@@ -8,13 +8,14 @@ registered by name; `dtofsim.mde.load(name, **kw)` builds one.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 __all__ = ["MDEPrior", "available", "load", "register", "relative_from_inverse", "sample_at_uv"]
 
 _REGISTRY: dict[str, Callable[..., MDEPrior]] = {}
+_PriorClass = TypeVar("_PriorClass", bound="type[MDEPrior]")
 
 
 class MDEPrior:
@@ -34,10 +35,10 @@ class MDEPrior:
         return {}
 
 
-def register(name: str) -> Callable[[type], type]:
+def register(name: str) -> Callable[[_PriorClass], _PriorClass]:
     """Class decorator adding a prior to the registry under `name`."""
 
-    def deco(cls: type) -> type:
+    def deco(cls: _PriorClass) -> _PriorClass:
         cls.name = name
         _REGISTRY[name] = cls
         return cls

@@ -13,6 +13,7 @@ is the sensor's own radial distance in metres.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -53,7 +54,7 @@ class DatasetSpec:
     """One root dataset of a shard: per-frame shape in symbols, dtype, and meaning."""
 
     name: str
-    dims: tuple[str, ...]  # per-frame axes after N, e.g. ("H", "W", 3)
+    dims: tuple[str | int, ...]  # per-frame axes after N: symbols or fixed sizes, e.g. ("H", "W", 3)
     dtype: str  # numpy dtype name, or "str" for a variable-length UTF-8 string
     required: bool
     doc: str
@@ -139,7 +140,7 @@ def compression_kwargs(name: str) -> dict:
     if name == "blosc-lz4" or name == "blosc-zstd":
         import hdf5plugin
 
-        cname = name.split("-")[1]
+        cname: Literal["lz4", "zstd"] = "lz4" if name == "blosc-lz4" else "zstd"
         # nthreads is not part of the filter options, so output bytes do not depend on it.
         return {**hdf5plugin.Blosc(cname=cname, clevel=5, shuffle=hdf5plugin.Blosc.SHUFFLE), "fletcher32": True}
     if name == "gzip":

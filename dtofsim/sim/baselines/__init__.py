@@ -7,10 +7,14 @@ under its preset name; the modules are imported on the first lookup.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from ...registry import Registry
 
-BASELINES: Registry[Callable[..., object]] = Registry("baseline", package=__name__)
+if TYPE_CHECKING:
+    from ...measurement import Measurement
+
+BASELINES: Registry[Callable[..., Measurement]] = Registry("baseline", package=__name__)
 """Preset name → simulation function."""
 
 register = BASELINES.register

@@ -31,6 +31,7 @@ def gt_at(depth: np.ndarray, uv: np.ndarray) -> np.ndarray:
 
 def label_moved(state: ZoneState, ctx: SimContext, moved: np.ndarray) -> None:
     """Label moved, otherwise-accurate points whose value disagrees with the GT where they land."""
+    assert state.uv is not None and state.depth_m is not None  # set by the projection (PROJECTED stage)
     gt_new = gt_at(ctx.frame.depth, state.uv)
     with np.errstate(invalid="ignore", divide="ignore"):
         bad = ~(np.abs(state.depth_m - gt_new) <= REL_TOLERANCE * gt_new)

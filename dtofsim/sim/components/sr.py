@@ -64,7 +64,7 @@ class SpecificRegions(Component):
         check_ordered_pairs(where, "realism.sr.", params, ("region_size", "error_scale", "mirror_extra_m"))
 
     def apply(self, state: ZoneState, ctx: SimContext, rng: np.random.Generator) -> None:
-        p = self.params
+        p: SpecificRegionsParams = self.params
         rows, cols = ctx.profile.rows, ctx.profile.cols
         rl = ctx.profile.range
         z = state.n_zones
