@@ -26,8 +26,8 @@ import numpy as np
 from ..atomic import atomic_output, atomic_write_text
 from .config import AblationConfig
 
-__all__ = ["PAIRED_KEYS", "PAPER_ZJU_L5", "TABLE_COLUMNS", "header_lines", "paired_bootstrap", "paired_differences",
-           "summarise", "write_report"]
+__all__ = ["PAIRED_KEYS", "PAPER_ZJU_L5", "TABLE_COLUMNS", "header_lines", "losing_to_baselines", "paired_bootstrap",
+           "paired_differences", "summarise", "write_report"]
 
 METRIC_KEYS = ("d1", "d2", "d3", "rel", "rmse", "log10", "silog", "ewmae")
 TABLE_COLUMNS = (("d1", "δ1 ↑"), ("d2", "δ2 ↑"), ("rel", "Rel ↓"), ("rmse", "RMSE ↓"), ("log10", "log10 ↓"),
@@ -198,6 +198,35 @@ def separation(summary: dict[str, dict[str, Any]], reference: str, key: str = "r
     return out
 
 
+def losing_to_baselines(summary: dict[str, dict[str, Any]], baselines: dict[str, Any],
+                        key: str = "rmse") -> list[dict[str, Any]]:
+    """The dense non-learned baselines that beat *every* trained row on `key` (mean over seeds):
+    then the table measures under-trained models, not the simulations. "raw" is scored at the
+    points only, so it is no dense prediction and is left out."""
+    means = {n: row[key]["mean"] for n, row in summary.items() if row[key]["mean"] is not None}
+    if not means:
+        return []
+    sign = -1.0 if key in HIGHER_BETTER else 1.0  # lower is better after the sign
+    best = min(means, key=lambda n: sign * means[n])
+    out = []
+    for name, m in baselines.items():
+        v = m.get(key)
+        if name == "raw" or v is None or not np.isfinite(v):
+            continue
+        if sign * float(v) < sign * means[best]:
+            out.append({"baseline": name, "metric": key, "value": float(v), "best_variant": best,
+                        "best_value": float(means[best])})
+    return out
+
+
+def _losing_line(losing: list[dict[str, Any]]) -> str:
+    b = min(losing, key=lambda d: d["value"])
+    names = ", ".join(f"{d['baseline']} {d['value']:.3f}" for d in losing)
+    return (f"WARNING: every trained model loses to a non-learned baseline on RMSE ({names}; the best model, "
+            f"{b['best_variant']}, has {b['best_value']:.3f} m): the rows measure under-trained models more than "
+            "the simulations they were trained on")
+
+
 def markdown(cfg: AblationConfig, summary: dict[str, dict[str, Any]], baselines: dict[str, Any],
              header: list[str], warnings: list[str], timing: dict[str, Any],
              paired: list[dict[str, Any]] | None = None) -> str:
@@ -247,6 +276,11 @@ def markdown(cfg: AblationConfig, summary: dict[str, dict[str, Any]], baselines:
         for name, m in baselines.items():
             cells = " | ".join("–" if m.get(k) is None else f"{m[k]:.3f}" for k, _ in TABLE_COLUMNS)
             lines.append(f"| {name} | {cells} |")
+        losing = losing_to_baselines(summary, baselines)
+        if not losing:
+            lines += ["", "At least one trained model beats every dense non-learned baseline on RMSE."]
+        elif _losing_line(losing) not in warnings:  # write_report puts it among the warnings at the top
+            lines += ["", f"**{_losing_line(losing)}.**"]
     paper = [v.name for v in cfg.variants if v.name in PAPER_ZJU_L5]
     if paper:
         lines += ["", "For comparison only, the paper's table (DEPTHOR++ ablation, real ZJU-L5 test set, "
@@ -277,10 +311,11 @@ def _csv(cfg: AblationConfig, runs: list[dict[str, Any]]) -> str:
 
 
 def plot(cfg: AblationConfig, summary: dict[str, dict[str, Any]], path: Path, title: str,
-         paired: list[dict[str, Any]] | None = None) -> None:
+         paired: list[dict[str, Any]] | None = None, baselines: dict[str, Any] | None = None) -> None:
     """Bars (mean, error bar = std over seeds) for δ1, Rel, RMSE and EWMAE, one bar per variant,
     and the paired Δ RMSE against the reference with its 95 % bootstrap interval; rows whose
-    interval excludes 0 are red (and starred) in both RMSE panels."""
+    interval excludes 0 are red (and starred) in both RMSE panels. The dense non-learned
+    `baselines` (nearest, linear, prior-affine) are dashed lines on the metric panels."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -289,6 +324,7 @@ def plot(cfg: AblationConfig, summary: dict[str, dict[str, Any]], path: Path, ti
     keys = (("d1", "δ1 ↑"), ("rel", "Rel ↓"), ("rmse", "RMSE (m) ↓"), ("ewmae", "EWMAE ↓"))
     names = [v.name for v in cfg.variants]
     marked = _marked(paired or [])
+    dense = {b: m for b, m in (baselines or {}).items() if b != "raw"}  # raw is scored at the points only
     fig, axes = plt.subplots(1, len(keys) + 1, figsize=(3.2 * (len(keys) + 1) + 1, 3.6), constrained_layout=True)
     x = np.arange(len(names))
     for ax, (k, label) in zip(axes, keys, strict=False):
@@ -301,7 +337,14 @@ def plot(cfg: AblationConfig, summary: dict[str, dict[str, Any]], path: Path, ti
             ax.plot([i] * len(vals), vals, "o", color="black", markersize=2.5)
         ax.set_xticks(x, names, rotation=60, ha="right", fontsize=8)
         ax.set_title(label, fontsize=10)
-        finite = [m for m in means if np.isfinite(m)]
+        for j, (b, bm) in enumerate(dense.items()):  # non-learned baselines: the bar a model must clear
+            if bm.get(k) is not None and np.isfinite(bm[k]):
+                ax.axhline(float(bm[k]), color=f"C{j + 2}", ls="--", lw=1.2, label=b)
+        if k == keys[0][0] and dense:  # one legend for every panel, outside the bars
+            fig.legend(*ax.get_legend_handles_labels(), loc="outside right upper", fontsize=7,
+                       title="non-learned\nbaselines", title_fontsize=7, frameon=False)
+        finite = [m for m in means if np.isfinite(m)] + [float(bm[k]) for bm in dense.values()
+                                                        if bm.get(k) is not None and np.isfinite(bm[k])]
         if finite and k in HIGHER_BETTER:
             lo = min(finite) - 2 * max(stds + [0.0])
             ax.set_ylim(max(0.0, lo - 0.05), min(1.0, max(finite) + 0.05))
@@ -337,6 +380,9 @@ def write_report(cfg: AblationConfig, out: Path, runs: list[dict[str, Any]], bas
     summary = summarise(runs, names)
     paired = paired_differences(per_frame or {}, names, names[0])
     header, warnings = header_lines(cfg)
+    losing = losing_to_baselines(summary, baselines)
+    if losing:
+        warnings = [*warnings, _losing_line(losing)]
     files = {k: out / f"results.{k}" for k in ("csv", "json", "md", "png")}
     atomic_write_text(files["csv"], _csv(cfg, runs))
     doc = {
@@ -348,9 +394,9 @@ def write_report(cfg: AblationConfig, out: Path, runs: list[dict[str, Any]], bas
         "summary": summary, "separation_rmse": separation(summary, names[0], "rmse"), "runs": runs,
         "paired": {"reference": names[0], "level": 0.95, "bootstrap_samples": BOOTSTRAP_SAMPLES,
                    "bootstrap_seed": BOOTSTRAP_SEED, "rows": paired},
-        "baselines": baselines, "timing": timing,
+        "baselines": baselines, "loses_to_baselines": losing, "timing": timing,
     }
     atomic_write_text(files["json"], json.dumps(doc, indent=2) + "\n")
     atomic_write_text(files["md"], markdown(cfg, summary, baselines, header, warnings, timing, paired))
-    plot(cfg, summary, files["png"], header[1], paired)
+    plot(cfg, summary, files["png"], header[1], paired, baselines)
     return files, warnings
