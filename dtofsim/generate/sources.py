@@ -41,18 +41,19 @@ def source_seed(root_seed: int, index: int) -> int:
 class FrameSource(Protocol):
     """What `generate` needs from a source."""
 
-    spec: str  # canonical `--source` text (what the manifest stores)
-    length: int | None  # number of frames, None when unbounded
+    @property
+    def spec(self) -> str:
+        """Canonical `--source` text (what the manifest stores)."""
+        ...
+
+    @property
+    def length(self) -> int | None:
+        """Number of frames, None when unbounded."""
+        ...
 
     def frame(self, index: int) -> tuple[Frame, int]:
         """Frame `index` and the seed the source used for it (0 when none)."""
         ...
-
-
-def _renderers() -> Any:
-    from .. import renderers  # type: ignore[attr-defined]
-
-    return renderers
 
 
 @dataclass
@@ -69,7 +70,9 @@ class ProceduralSource:
         kwargs: dict[str, Any] = {"seed": seed, "width": w, "height": h}
         if self.spp is not None:
             kwargs["spp"] = self.spp
-        return _renderers().procedural_frame(**kwargs), seed
+        from .. import renderers
+
+        return renderers.procedural_frame(**kwargs), seed
 
 
 @dataclass
@@ -92,8 +95,10 @@ class SceneSource:
         seed = source_seed(self.root_seed, index)
         w, h = self.resolution
         kwargs: dict[str, Any] = {} if self.spp is None else {"spp": self.spp}
-        frame = _renderers().render_scene(self.path, w, h, seed=seed, units_to_m=self.units_to_m,
-                                          views=self.views, view_seed=seed, **kwargs)
+        from .. import renderers
+
+        frame = renderers.render_scene(self.path, w, h, seed=seed, units_to_m=self.units_to_m,
+                                       views=self.views, view_seed=seed, **kwargs)
         return frame, seed
 
 
@@ -101,7 +106,9 @@ class SceneSource:
 def _render_scene_cached(path: str, resolution: tuple[int, int], spp: int | None, units_to_m: float = 1.0) -> Frame:
     w, h = resolution
     kwargs: dict[str, Any] = {} if spp is None else {"spp": spp}
-    return _renderers().render_scene(path, w, h, units_to_m=units_to_m, **kwargs)
+    from .. import renderers
+
+    return renderers.render_scene(path, w, h, units_to_m=units_to_m, **kwargs)
 
 
 @dataclass
@@ -156,7 +163,10 @@ def open_source(
     `scene:PATH` sources only."""
     if not spec:
         raise ValueError("--source: empty; expected procedural, synthetic, scene:PATH or a dataset name")
-    res = tuple(resolution) if resolution is not None else None
+    res: tuple[int, int] | None = None
+    if resolution is not None:
+        width, height = resolution
+        res = (width, height)
     if not spec.startswith("scene:") and (views != "fixed" or units_to_m != 1.0):
         opt = "--views" if views != "fixed" else "--units-to-m"
         raise ValueError(f"{opt} applies to scene:PATH sources only, not --source {spec}")
@@ -186,20 +196,19 @@ def resize_frame(frame: Frame, resolution: tuple[int, int]) -> Frame:
     k[0, 2] = (k[0, 2] + 0.5) * sx - 0.5
     k[1, 2] = (k[1, 2] + 0.5) * sy - 0.5
 
-    def area(a: np.ndarray | None) -> np.ndarray | None:
-        return None if a is None else cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA)
+    def area(a: np.ndarray) -> np.ndarray:
+        return cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA)
 
-    def near(a: np.ndarray | None) -> np.ndarray | None:
-        return None if a is None else cv2.resize(a, (w, h), interpolation=cv2.INTER_NEAREST)
+    def near(a: np.ndarray) -> np.ndarray:
+        return cv2.resize(a, (w, h), interpolation=cv2.INTER_NEAREST)
 
-    normals = near(frame.normals)
     return Frame(
         rgb=area(frame.rgb),
         depth=near(frame.depth),
         intrinsics=k,
         albedo=None if frame.albedo is None else np.clip(area(frame.albedo), 0.0, 1.0),
-        normals=normals,
-        material=near(frame.material),
+        normals=None if frame.normals is None else near(frame.normals),
+        material=None if frame.material is None else near(frame.material),
         source=frame.source,
         scene=frame.scene,
     )
