@@ -21,7 +21,7 @@ Conventions, as DELTAR's public loader and its NYUv2 simulation (`get_hist_paral
     its centre is ((y0 + y1)/2 - ½, (x0 + x1)/2 - ½) = the zone's `zone_uv`. Boxes keep their
     sub-pixel values and may pass the image edge, as real ZJU-L5 boxes do;
   * the box has the size of the zone's iFoV (`fill_factor` of the angular pitch) placed at the
-    zone's range (1 m where it has none) through the profile's extrinsics and projected with K,
+    zone's planar depth (1 m where it has none) through the profile's extrinsics and projected with K,
     and is centred on the zone's `zone_uv` (which includes the `od` misalignment);
   * mean = `zone_depth`, the zone's planar depth in the RGB camera: what DELTAR's NYUv2 training
     histograms hold and what it compares with planar GT; sigma = `zone_sigma`, floored at
@@ -56,8 +56,7 @@ ZJU_ZONES = (8, 8)
 SIGMA_FLOOR_M = 1e-6
 """Smallest sigma written for a reported zone: DELTAR's Normal(mean, sigma) needs sigma > 0."""
 LIBVER = ("v110", "v110")
-_KEYS = ("rgb", "depth", "intrinsics", "zone_depth", "zone_valid", "zone_uv", "zone_range", "zone_sigma",
-         "source", "frame_index")
+_KEYS = ("rgb", "depth", "intrinsics", "zone_depth", "zone_valid", "zone_uv", "zone_sigma", "source", "frame_index")
 
 
 @dataclass
@@ -111,10 +110,11 @@ def _split_names(fractions: dict[str, float], n: int) -> list[str]:
     return (names + [next(reversed(fractions))] * n)[:n]
 
 
-def zone_boxes(profile: SensorProfile, intrinsics: np.ndarray, uv: np.ndarray, range_m: np.ndarray) -> np.ndarray:
+def zone_boxes(profile: SensorProfile, intrinsics: np.ndarray, uv: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
     """(R·C, 4) zone boxes [y0, x0, y1, x1] as half-open pixel slices (see the module docstring).
 
-    uv: (R, C, 2) each zone's pixel (x, y); range_m: (R, C) radial distance, NaN where none."""
+    uv: (R, C, 2) each zone's pixel (x, y); depth_m: (R, C) planar depth of its return, NaN where
+    none (the footprint is placed at 1 m there, as `zone_uv` is)."""
     z = profile.zones
     rows, cols = z.rows, z.cols
     pitch = np.deg2rad(np.asarray(z.fov_deg, np.float64) / np.array([cols, rows]))
@@ -125,10 +125,11 @@ def zone_boxes(profile: SensorProfile, intrinsics: np.ndarray, uv: np.ndarray, r
     ay = np.concatenate([ic[..., None], ic[..., None] + corner[:, 1]], -1) * pitch[1]
     dirs = np.stack([np.tan(ax), np.tan(ay), np.ones_like(ax)], -1)
     dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
-    r = np.asarray(range_m, np.float64)
-    r = np.where(np.isfinite(r) & (r > 0), r, 1.0)
+    d = np.asarray(depth_m, np.float64)
+    d = np.where(np.isfinite(d) & (d > 0), d, 1.0)
     rot = rotation_matrix(profile.extrinsics.rotation_deg)
-    pts = (dirs * r[..., None, None]) @ rot.T + np.asarray(profile.extrinsics.translation_m, np.float64)
+    t = (d[..., None] / dirs[..., 2])[..., None]  # along each ray to the zone's depth
+    pts = (dirs * t) @ rot.T + np.asarray(profile.extrinsics.translation_m, np.float64)
     if not (pts[..., 2] > 0).all():
         raise ValueError(f"profile {profile.name!r}: part of a zone's footprint lies behind the RGB camera; "
                          "its boxes cannot be drawn")
@@ -152,7 +153,7 @@ def _resize(rec: dict[str, Any]) -> tuple[dict[str, Any], tuple[float, float]]:
 def frame_arrays(rec: dict[str, Any], profile: SensorProfile) -> dict[str, np.ndarray]:
     """One shard frame (a `read_frame` record) as the five ZJU-L5 datasets, at 640×480."""
     h, w = rec["rgb"].shape[:2]
-    fr = zone_boxes(profile, rec["intrinsics"], rec["zone_uv"], rec["zone_range"])
+    fr = zone_boxes(profile, rec["intrinsics"], rec["zone_uv"], rec["zone_depth"])
     if (w, h) != ZJU_SIZE:
         rec, (sx, sy) = _resize(rec)
         fr = fr * np.array([sy, sx, sy, sx])  # slice-convention edges scale exactly
