@@ -24,6 +24,7 @@ from .camera import MI_TO_CV, Camera
 from .variant import single_thread
 
 __all__ = ["DARK_ALBEDO", "SPECULAR_ALBEDO", "Buffers", "material_of_flags", "render_buffers", "render_rgb",
+           "render_rgb_linear",
            "shape_materials"]
 
 DARK_ALBEDO = 0.05
@@ -143,6 +144,16 @@ def render_rgb(scene: Any, camera: Camera, *, spp: int, seed: int, max_depth: in
     """(H, W, 3) uint8 sRGB path-traced image (Gaussian reconstruction filter, `spp` samples)."""
     import mitsuba as mi
 
+    img = render_rgb_linear(scene, camera, spp=spp, seed=seed, max_depth=max_depth)
+    bmp = mi.Bitmap(img).convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True)
+    return np.array(bmp, dtype=np.uint8, copy=True)
+
+
+def render_rgb_linear(scene: Any, camera: Camera, *, spp: int, seed: int, max_depth: int = 8) -> np.ndarray:
+    """(H, W, 3) float32 linear radiance of `render_rgb`, before sRGB quantisation; the same
+    bits every run for the same arguments (one Dr.Jit thread, `variant.single_thread`)."""
+    import mitsuba as mi
+
     if spp < 1:
         raise ValueError(f"spp must be >= 1, got {spp}")
     sensor = mi.load_dict(
@@ -156,6 +167,4 @@ def render_rgb(scene: Any, camera: Camera, *, spp: int, seed: int, max_depth: in
     integrator = mi.load_dict({"type": "path", "max_depth": int(max_depth)})
     with single_thread():  # film accumulation order fixed: same bytes every run (variant.single_thread)
         img = mi.render(scene, sensor=sensor, integrator=integrator, spp=int(spp), seed=int(seed))
-        img = np.array(img, dtype=np.float32, copy=True)  # evaluated inside the one-thread block
-    bmp = mi.Bitmap(img).convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True)
-    return np.array(bmp, dtype=np.uint8, copy=True)
+        return np.array(img, dtype=np.float32, copy=True)  # evaluated inside the one-thread block

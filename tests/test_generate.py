@@ -281,15 +281,42 @@ def _has_procedural() -> bool:
         return False
 
 
+def _datasets(directory: Path) -> dict[str, bytes]:
+    """Every dataset of every shard as raw bytes (strings joined), keyed shard:dataset."""
+    out = {}
+    for name in sorted(Manifest.load(directory).shards):
+        with h5py.File(directory / name, "r") as f:
+            for key, ds in f.items():
+                value = ds[()]
+                out[f"{name}:{key}"] = b"\0".join(v for v in value) if value.dtype.kind == "O" else value.tobytes()
+    return out
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(not _has_procedural(), reason="dtofsim.renderers.procedural_frame not available")
-def test_procedural_source_two_workers(tmp_path):
+def test_procedural_source_same_bytes_twice_and_with_two_workers(tmp_path):
+    """Issue 14 item 7: the same command twice (in-process, two Dr.Jit threads) and 1 vs 2 workers
+    write identical bytes in every dataset, path-traced RGB included."""
+    import drjit as dr
+
     spec = GenerateSpec(sensor="vl53l5cx", source="procedural", frames=2, seed=0, shard_size=1,
-                        resolution=(64, 48), spp=2)
-    run_generate(spec, tmp_path / "p", workers=2, progress=False, command="")
+                        resolution=(128, 96), spp=4)
+    run_generate(spec, tmp_path / "p", workers=2, progress=False, command="c")
     assert verify(tmp_path / "p").ok
-    # rendered content too is independent of the worker count (path-traced noise included)
-    run_generate(spec, tmp_path / "p1", workers=1, progress=False, command="")
-    assert contents(tmp_path / "p1") == contents(tmp_path / "p")
+    before = dr.thread_count()
+    dr.set_thread_count(2)  # the main process renders with several threads, as on a 2-core machine
+    try:
+        for name in ("p1", "p1b"):
+            run_generate(spec, tmp_path / name, workers=1, progress=False, command="c")
+    finally:
+        dr.set_thread_count(before)
+    p, p1, p1b = (_datasets(tmp_path / n) for n in ("p", "p1", "p1b"))
+    assert p.keys() == p1.keys() == p1b.keys() and "shard-00000.h5:rgb" in p
+    for key in p:
+        assert p1[key] == p1b[key], f"{key} differs between two runs of the same command"
+        assert p1[key] == p[key], f"{key} differs between 1 and 2 workers"
+    for name in ("shard-00000.h5", "shard-00001.h5"):  # whole files (same command line)
+        assert (tmp_path / "p" / name).read_bytes() == (tmp_path / "p1" / name).read_bytes() \
+            == (tmp_path / "p1b" / name).read_bytes()
     with h5py.File(tmp_path / "p" / "shard-00001.h5", "r") as f:
-        assert f["rgb"].shape == (1, 48, 64, 3) and int(f["frame_seed"][0]) == source_seed(0, 1)
+        assert f["rgb"].shape == (1, 96, 128, 3) and int(f["frame_seed"][0]) == source_seed(0, 1)

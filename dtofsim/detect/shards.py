@@ -20,7 +20,7 @@ import numpy as np
 
 from ..labels import wrong_value_mask
 from ..mde.base import MDEPrior, relative_from_inverse, sample_at_uv
-from ..shards.update import shard_paths, update_shard
+from ..shards.update import check_before_rewrite, shard_paths, update_shard
 from .method import DEFAULT_METHOD, detect_anomalies
 
 __all__ = ["Counts", "detect_frame", "detect_directory"]
@@ -96,6 +96,8 @@ def detect_directory(directory: str | Path, prior: MDEPrior | None = None, seed:
     total = Counts()
     offset = 0
     for path in shard_paths(directory):
+        if write:  # refuse a damaged shard before computing on it (update_shard checks again)
+            check_before_rewrite(path)
         with h5py.File(path, "r") as f:
             if prior is None:
                 if "mde_inv" not in f:

@@ -228,7 +228,7 @@ def _physics_inputs(spec: GenerateSpec, profile: Any, frame: Any, index: int) ->
     into per-zone transients (`renderers.zone_transients`), which simulate never renders itself."""
     if spec.physics == "gt":
         return {}
-    from .. import renderers  # type: ignore[attr-defined]
+    from .. import renderers
 
     seed = int(np.random.SeedSequence([int(spec.seed), int(index), TRANSIENT_STREAM]).generate_state(1)[0])
     tr = renderers.zone_transients(frame.scene, profile, spp=spec.transient_spp, seed=seed, width=frame.width,
@@ -247,13 +247,10 @@ def _worker_init(progress_queue: Any = None) -> None:
 
 
 def _limit_renderer_threads() -> None:
-    try:
-        from ..renderers import set_thread_count  # type: ignore[attr-defined]
+    try:  # (importing dtofsim.renderers.variant needs the package too: no second route)
+        from ..renderers import set_thread_count
     except ImportError:
-        try:
-            from ..renderers.variant import set_thread_count  # type: ignore[no-redef]
-        except ImportError:
-            return
+        return
     set_thread_count(1)
 
 
@@ -432,7 +429,6 @@ def _check_resources(spec: GenerateSpec, out: Path, workers: int, resume: bool) 
 
     profile = load_profile(spec.sensor)
     w, h = _frame_size(spec)
-    check_memory(profile, w, h, min(spec.shard_size, spec.frames), min(workers, spec.num_shards), spec.keep_histogram)
     left, per_frame, measured = spec.frames, frame_stored_bytes(profile, w, h, spec.keep_histogram) / MAX_COMPRESSION, False
     if resume and (out / MANIFEST_NAME).is_file():
         try:
@@ -443,6 +439,7 @@ def _check_resources(spec: GenerateSpec, out: Path, workers: int, resume: bool) 
             left = max(0, spec.frames - man.frames_done)
             per_frame, measured = sum(r.bytes for r in man.shards.values()) / man.frames_done, True
     check_disk(out, left, per_frame, measured=measured)
+    check_memory(profile, w, h, min(spec.shard_size, spec.frames), min(workers, spec.num_shards), spec.keep_histogram)
 
 
 def _run_locked(spec: GenerateSpec, out: Path, workers: int, engine: str, address: str | None, resume: bool,

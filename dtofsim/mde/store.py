@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 
 from ..frame import Frame
-from ..shards.update import shard_paths, update_shard
+from ..shards.update import check_before_rewrite, shard_paths, update_shard
 from .base import MDEPrior
 
 __all__ = ["add_prior_to_shards", "predict_shard"]
@@ -53,6 +53,7 @@ def add_prior_to_shards(directory: str | Path, prior: MDEPrior, seed: int = 0, c
     paths = shard_paths(directory)
     offset = 0
     for path in paths:
+        check_before_rewrite(path)  # refuse a damaged shard before computing on it (issue 14)
         with h5py.File(path, "r") as f:
             inv = predict_shard(f, prior, seed, offset)
         offset += inv.shape[0]

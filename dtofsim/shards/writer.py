@@ -54,20 +54,24 @@ def unique_temp(path: Path) -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
 
 
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
 def publish_image(image: bytes, path: Path) -> str:
     """Write a finished file image as `path`: free-space check, temp file, fsync, rename.
 
     Returns the sha256 of the bytes. A full disk raises `DiskFullError` and leaves no temp file.
     """
-    ensure_free(path.parent, len(image))
+    ensure_free(path, len(image))
     tmp = unique_temp(path)
     try:
         with translate_enospc(path, len(image)):
             fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
             try:
-                view = memoryview(image)
-                while view:
-                    view = view[os.write(fd, view):]
+                _write_all(fd, image)
                 os.fsync(fd)
             finally:
                 os.close(fd)
