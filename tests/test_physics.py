@@ -10,21 +10,31 @@ from dtofsim import labels as L
 from framekit import camera, plane_frame
 
 
+def _photons_only(sensor: str) -> dtofsim.SensorProfile:
+    """The shipped profile without its fitted range noise ([noise]): these tests pin the photon
+    physics (shot noise, dropout, peaks); tests/test_fit.py checks the noise against a real flight."""
+    return dtofsim.load_profile(sensor).replace(noise__enabled=False)
+
+
 def _sim(frame: dtofsim.Frame, sensor: str = "vl53l5cx", seed: int = 0, **kw) -> dtofsim.Measurement:
-    return dtofsim.simulate(frame, sensor, seed=seed, preset=kw.pop("preset", "physical"), **kw)
+    return dtofsim.simulate(frame, _photons_only(sensor), seed=seed, preset=kw.pop("preset", "physical"), **kw)
 
 
 @pytest.mark.parametrize("sensor", ["vl53l5cx", "phone-40x30", "l515-30x40", "tmf8829-16x16"])
 @pytest.mark.parametrize("distance_m", [0.6, 1.5, 3.0])
 def test_plane_reads_its_distance(sensor: str, distance_m: float) -> None:
     m = _sim(plane_frame(distance_m, albedo=0.7, hfov_deg=80), sensor)
-    assert m.valid.mean() > 0.9
+    # vl53l5cx's budget is fitted to a real flight (half its centre zones valid at 3.4 m on a
+    # reflectance-0.45 panel): at 3 m its dimmer edge and corner zones drop out often.
+    assert m.valid.mean() > (0.6 if sensor == "vl53l5cx" and distance_m >= 3 else 0.9)
     err = np.abs(m.depth[m.valid] - distance_m)
     assert np.median(err) < 0.02
     assert (err < 0.03 + 4 * m.sigma[m.valid]).all()  # within a few cm, or a few sigma when photon-starved
     assert (m.label[m.valid] == L.ACCURATE).all()
-    # the sensor's own range is radial: never shorter than the planar depth
-    assert (m.range[m.valid] >= m.depth[m.valid] - 0.02).all()
+    if dtofsim.load_profile(sensor).range.reports == "radial":  # never shorter than the planar depth
+        assert (m.range[m.valid] >= m.depth[m.valid] - 0.02).all()
+    else:  # perpendicular: a facing plane reads its distance in every zone
+        assert (np.abs(m.range[m.valid] - m.depth[m.valid]) < 0.03 + 4 * m.sigma[m.valid]).all()
 
 
 def test_sigma_grows_with_distance_and_with_darker_targets() -> None:
@@ -51,10 +61,11 @@ def test_dropout_rises_for_dark_and_far_targets() -> None:
         return float(np.mean([(~_sim(plane_frame(d, albedo=a), seed=s).valid).mean() for s in range(3)]))
 
     assert dropout(1.0, 0.6) < 0.05
-    assert dropout(3.8, 0.03) > dropout(3.8, 0.6) + 0.3
-    assert dropout(3.8, 0.2) > dropout(1.0, 0.2)
-    m = _sim(plane_frame(3.8, albedo=0.03))
-    assert set(np.unique(m.label[~m.valid])) <= {L.LOW_SIGNAL, L.OUT_OF_RANGE}
+    assert dropout(2.8, 0.03) > dropout(2.8, 0.6) + 0.3
+    assert dropout(2.8, 0.2) > dropout(1.0, 0.2)
+    m = _sim(plane_frame(2.8, albedo=0.03))
+    # weak returns are lost to the threshold, or to the firmware's two-frame rule (ST status 10)
+    assert set(np.unique(m.label[~m.valid])) <= {L.LOW_SIGNAL, L.OUT_OF_RANGE, L.INCONSISTENT}
 
 
 def test_beyond_max_range_is_missing_and_labelled() -> None:
@@ -73,21 +84,22 @@ def test_zones_outside_the_image_are_labelled() -> None:
 def test_depth_edge_returns_the_stronger_surface_and_a_second_target() -> None:
     h, w = 480, 640
     # put the edge through the middle of zone column 4 (where that column projects on a plane)
-    edge_x = int(round(float(np.median(_sim(plane_frame(2.5)).uv[:, 4, 0]))))
-    depth = np.full((h, w), 2.5, np.float32)
+    far = 2.0
+    edge_x = int(round(float(np.median(_sim(plane_frame(far)).uv[:, 4, 0]))))
+    depth = np.full((h, w), far, np.float32)
     depth[:, :edge_x] = 1.0  # near surface on the left
     m = _sim(plane_frame(depth, albedo=0.6))
     straddle = [(r, 4) for r in range(2, 6) if np.isfinite(m.targets[r, 4, 1])]
     assert len(straddle) >= 3, "zones across the edge should report two targets"
     for r, c in straddle:
         t = sorted(m.targets[r, c, :2])
-        assert abs(t[0] - 1.0) < 0.1 and abs(t[1] - 2.5) < 0.15
-        # primary = strongest: the near surface returns (2.5/1)² more photons per area
+        assert abs(t[0] - 1.0) < 0.1 and abs(t[1] - far) < 0.15
+        # primary = strongest: the near surface returns (far/1)² more photons per area
         assert m.range[r, c] == pytest.approx(m.targets[r, c, 0])
         assert abs(m.range[r, c] - t[0]) < 1e-6
     # zones away from the edge see a single surface each
     assert abs(np.nanmedian(m.depth[:, 0]) - 1.0) < 0.05
-    assert abs(np.nanmedian(m.depth[:, -1]) - 2.5) < 0.05
+    assert abs(np.nanmedian(m.depth[:, -1]) - far) < 0.05
     assert not np.isfinite(m.targets[:, -1, 1]).any()
 
 

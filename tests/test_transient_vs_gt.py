@@ -26,8 +26,11 @@ def _both(tmp_path: Path, shapes: str) -> tuple[dtofsim.Frame, dtofsim.Measureme
     path = tmp_path / "scene.xml"
     path.write_text(scene_xml(shapes, W, H, fov_deg=70))
     frame = render_scene(path, W, H, spp=4)
-    gt = dtofsim.simulate(frame, "vl53l5cx", seed=0, preset="physical")
-    profile = dtofsim.load_profile("vl53l5cx")
+    # The paths are compared, not the sensor: a brighter budget than the vl53l5cx fitted to a real
+    # flight (so the ≈3.7 m multipath echo is detected), without its range noise and firmware rules.
+    profile = dtofsim.load_profile("vl53l5cx").replace(photons__signal_at_1m=6000.0, noise__enabled=False,
+                                                       firmware__enabled=False)
+    gt = dtofsim.simulate(frame, profile, seed=0, preset="physical")
     transients = zone_transients(path, profile, spp=2048, seed=0, width=frame.width, height=frame.height,
                                  intrinsics=frame.intrinsics)
     tr = dtofsim.simulate(frame, profile, seed=0, preset="physical", physics="transient", transients=transients)
