@@ -19,6 +19,7 @@ from dtofsim.shards.convert import convert_shards
 from dtofsim.shards.integrity import iter_frames, verify
 from dtofsim.shards.manifest import Manifest
 from dtofsim.shards.reader import open_shard
+from dtofsim.sim.geometry import nearest_pixel
 
 
 def _shards(tmp_path: Path, name: str, resolution: tuple[int, int], frames: int = 3, **kw) -> Path:
@@ -91,6 +92,10 @@ def test_zju_l5_boxes_are_half_open_slices_that_tile_the_zone_grid(tmp_path):
     # slice convention: centre of rows [y0, y1) is (y0 + y1)/2 - 0.5 in pixel-centre coordinates
     centre = np.stack([(fr[..., 1] + fr[..., 3]) / 2 - 0.5, (fr[..., 0] + fr[..., 2]) / 2 - 0.5], -1)
     np.testing.assert_allclose(centre, rec["zone_uv"], atol=1e-3)
+    # DEPTHOR's loader puts each zone's point at ((fr[:2] + fr[2:]) / 2).long() = (y, x): dtofsim's pixel
+    yx = np.floor((fr[..., :2] + fr[..., 2:]) / 2).astype(int).reshape(-1, 2)
+    x, y, inside = nearest_pixel(rec["zone_uv"].reshape(-1, 2), rec["depth"].shape)
+    np.testing.assert_array_equal(yx[inside], np.stack([y, x], -1)[inside])
 
 
 def test_zju_l5_export_resizes_other_frame_sizes(tmp_path):
