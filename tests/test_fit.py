@@ -153,3 +153,32 @@ def test_cli_fit_on_a0(shared_data: Path, tmp_path: Path) -> None:
     assert 0.005 <= prof.noise.floor_m <= 0.03
     summary = json.loads(js.read_text())
     assert summary["lag_ms"] == pytest.approx(90, abs=40) and png.stat().st_size > 10_000
+
+
+def test_zju_l5_frames_give_zone_records(tmp_path: Path) -> None:
+    """ZJU-L5 `.h5` frames: the reference is the median GT depth inside each zone rectangle
+    (clipped to the image), the range is `hist_data`'s mean, validity is `mask`."""
+    from fixtures_datasets import rand_rgb, write_zju_h5, zju_zones
+
+    rng = np.random.default_rng(0)
+    fr = zju_zones()
+    for i in range(2):
+        depth = np.full((480, 640), 1.0 + i, np.float32)
+        depth[:, 320:] = 2.5
+        hist = np.zeros((64, 2))
+        centre_x = (fr[:, 1] + fr[:, 3]) / 2
+        truth = np.where(centre_x < 320, 1.0 + i, 2.5)
+        hist[:, 0] = truth + 0.01
+        hist[:, 1] = 0.02
+        mask = np.ones(64, bool)
+        mask[[5, 9]] = False
+        write_zju_h5(tmp_path / "scene" / f"{i}.h5", rand_rgb(rng, 480, 640), depth, hist, fr, mask)
+    log = read_log([tmp_path / "scene"], None, 8, 8)
+    assert len(log) == 128 and log.n_frames == 2
+    straddles = (fr[:, 1] < 320) & (fr[:, 3] > 320)
+    clean = np.tile(~straddles, 2) & log.valid
+    np.testing.assert_allclose(log.range_m[clean] - log.reference_m[clean], 0.01, atol=1e-6)
+    assert not log.valid[[5, 9, 64 + 5, 64 + 9]].any() and np.isnan(log.range_m[[5, 9]]).all()
+    with pytest.raises(LogError, match="not a ZJU-L5 frame"):
+        (tmp_path / "bad.h5").write_bytes(b"not hdf5")
+        read_log([tmp_path / "bad.h5"], "zju-l5", 8, 8)
