@@ -49,7 +49,7 @@ def interp_nearest(sparse: np.ndarray) -> np.ndarray:
     h, w = sparse.shape
     if len(val) == 0:
         return np.full((h, w), np.nan)
-    grid = np.stack(np.mgrid[0:h, 0:w], -1).reshape(-1, 2)
+    grid = np.stack(list(np.mgrid[0:h, 0:w]), -1).reshape(-1, 2)
     return NearestNDInterpolator(pts, val)(grid).reshape(h, w)
 
 
@@ -59,7 +59,7 @@ def interp_linear(sparse: np.ndarray) -> np.ndarray:
     h, w = sparse.shape
     if len(val) < 3:
         return interp_nearest(sparse)
-    grid = np.stack(np.mgrid[0:h, 0:w], -1).reshape(-1, 2)
+    grid = np.stack(list(np.mgrid[0:h, 0:w]), -1).reshape(-1, 2)
     try:
         lin = LinearNDInterpolator(pts, val)(grid)
     except Exception:  # collinear points (QhullError): no triangulation
@@ -127,8 +127,9 @@ def evaluate(model: CompletionNet | None, dataset: Dataset, prior_mode: str = "s
         with autocast(device, precision):
             out = model(rgb.to(device), sp.to(device), prior)["depth"]
         return out[:, 0].float().cpu().numpy()
-    n = len(dataset) if max_items <= 0 else min(max_items, len(dataset))
-    loader = DataLoader(torch.utils.data.Subset(Indexed(dataset), range(n)), batch_size=batch_size, shuffle=False)
+    indexed = Indexed(dataset)  # sized, unlike a bare torch Dataset
+    n = len(indexed) if max_items <= 0 else min(max_items, len(indexed))
+    loader = DataLoader(torch.utils.data.Subset(indexed, range(n)), batch_size=batch_size, shuffle=False)
     rows: dict[str, list[dict[str, float]]] = {}
     removed = 0
     if model is not None:
