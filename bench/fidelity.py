@@ -7,7 +7,8 @@
    range noise and firmware rules switched off (shot noise only). Goal: valid fraction within
    ±0.10 and σ within a factor 1.5 in every bin with enough real frames.
 2. TMF8829 against its real log (no reference range, a static scene): the frame-to-frame robust
-   σ of each zone's distance over the 26 frames, binned by distance, real vs simulated planes.
+   σ of each zone's distance over the 26 frames against its net peak height in the logged
+   histograms, real vs simulated planes of several distances and reflectances (reflectance-free).
 
     python bench/fidelity.py [--flight ../shared/data/dtof/vl53l5cx-eth-matrix-tof/Approach/A0]
                              [--tmf-log ../shared/data/dtof/tmf8829-ams-log/…json.gz] [--json out.json]
@@ -25,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 import dtofsim
-from dtofsim.fit.fit import _sim_ranges, simulate_log
+from dtofsim.fit.fit import _sim_ranges, plane_frame, simulate_log
 from dtofsim.fit.logs import read_eth_matrix_tof
 from dtofsim.fit.report import comparison_table
 from dtofsim.fit.stats import bin_edges, bin_stats, robust_sigma
@@ -68,38 +69,56 @@ def vl53l5cx_check(flight: Path, reflectance: float, frames_per_bin: int) -> dic
     return out
 
 
-def tmf8829_check(path: Path, reflectance: float, seeds: int) -> dict:
+def _peak_height(hist: np.ndarray, first_bin: int) -> np.ndarray:
+    """Net height of the strongest peak from `first_bin` on: max − median of the bins (..., B)."""
+    return hist[..., first_bin:].max(axis=-1) - np.median(hist, axis=-1)
+
+
+def tmf8829_check(path: Path, seeds: int) -> dict:
+    """Frame-to-frame robust σ of each zone's distance against its net peak height (counts per
+    bin above the floor), real vs simulated: reflectance-free, since the log has no reference."""
     with gzip.open(path, "rt") as fh:
         log = json.load(fh)
     frames = log["Result_Set"]
-    dist = np.full((len(frames), 16, 16), np.nan)
+    prof = dtofsim.load_profile("tmf8829-16x16")
+    nb = prof.histogram.bins
+    hist = np.array([[[zone["bin"][:nb] for zone in row] for row in fr["mp_histo"]] for fr in frames], np.float64)
+    dist = np.full(hist.shape[:3], np.nan)
     for i, fr in enumerate(frames):  # JSON records → one array; the statistics below are vectorised
         for r, row in enumerate(fr["results"]):
             for c, zone in enumerate(row):
                 if zone["peaks"]:
                     dist[i, r, c] = zone["peaks"][0]["distance"] / 1000.0
-    found = np.isfinite(dist).mean(axis=0).reshape(-1)
     med = np.nanmedian(dist, axis=0).reshape(-1)
-    sig_real = np.array([robust_sigma(dist[:, z // 16, z % 16]) for z in range(256)])
-    prof = dtofsim.load_profile("tmf8829-16x16")
-    edges = np.array([0.15, 0.5, 1.0, 1.5, 2.0, 3.0])
+    found = np.isfinite(dist).mean(axis=0).reshape(-1)
+    height = np.median(_peak_height(hist, 8), axis=0).reshape(-1)  # bins < 8: the crosstalk peak at 0 m
+    flat = dist.reshape(len(frames), -1)
+    sig_real = np.array([robust_sigma(flat[:, z]) for z in range(flat.shape[1])])
+    keep = (med >= 1.0) & (found > 0.9) & np.isfinite(sig_real)
+    # Simulated planes spanning the same peak heights; the centre 8×8 zones, `seeds` frames each.
+    zones = np.array([r * 16 + c for r in range(4, 12) for c in range(4, 12)])
+    s_h, s_sig = [], []
+    for d in (1.2, 1.8, 2.5):
+        for rho in (0.08, 0.15, 0.3, 0.6, 1.0):
+            ms = [dtofsim.simulate(plane_frame(d, rho, prof), prof, seed=3, preset="physical", sample_id=k)
+                  for k in range(seeds)]
+            rng = np.stack([m.range.reshape(-1)[zones] for m in ms])
+            hh = np.stack([m.histogram.reshape(-1, nb)[zones] for m in ms])
+            s_h.append(np.median(_peak_height(hh, int(0.8 / prof.histogram.bin_m)), axis=0))
+            s_sig.append(np.array([robust_sigma(rng[:, k]) for k in range(zones.size)]))
+    sim_h, sim_sig = np.concatenate(s_h), np.concatenate(s_sig)
     rows = []
-    print(f"\nTMF8829 vs its log ({len(frames)} frames): per-zone frame-to-frame robust σ by distance, "
-          f"simulated planes of reflectance {reflectance:g}")
-    print("  distance m   zones   σ real mm   σ sim mm   ratio")
-    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
-        sel = (med >= lo) & (med < hi) & (found > 0.9) & np.isfinite(sig_real)
-        if sel.sum() < 3:
+    print(f"\nTMF8829 vs its log ({len(frames)} frames, {int(keep.sum())} zones at ≥ 1 m found in > 90 % of frames): "
+          "frame-to-frame robust σ by net peak height (log distances are whole mm)")
+    print("  peak counts/bin   zones real   σ real mm   σ sim mm   ratio")
+    for lo, hi in ((100, 300), (300, 600), (600, 1200), (1200, 5000)):
+        sel, ss = keep & (height >= lo) & (height < hi), (sim_h >= lo) & (sim_h < hi) & np.isfinite(sim_sig)
+        if sel.sum() < 3 or ss.sum() < 3:
             continue
-        d = float(np.median(med[sel]))
-        zones = np.nonzero(sel)[0][:16]
-        sim = simulate_log(prof, np.full(seeds, d), zones, reflectance, seed=2)
-        rng = sim.range_m.reshape(seeds, -1)
-        sig_sim = float(np.nanmedian([robust_sigma(rng[:, k]) for k in range(rng.shape[1])]))
-        s_real = float(np.median(sig_real[sel]))
-        rows.append({"bin": [float(lo), float(hi)], "zones": int(sel.sum()), "sigma_real_m": s_real,
-                     "sigma_sim_m": sig_sim, "ratio": sig_sim / s_real if s_real > 0 else math.nan})
-        print(f"  {lo:.2f}–{hi:.2f}   {sel.sum():5d}   {s_real * 1000:9.1f}   {sig_sim * 1000:8.1f}   {rows[-1]['ratio']:.2f}")
+        s_real, s_sim = float(np.median(sig_real[sel])), float(np.median(sim_sig[ss]))
+        rows.append({"peak_counts": [lo, hi], "zones": int(sel.sum()), "sigma_real_m": s_real, "sigma_sim_m": s_sim,
+                     "ratio": s_sim / s_real})
+        print(f"  {lo:5d}–{hi:<5d}        {sel.sum():5d}   {s_real * 1000:9.1f}   {s_sim * 1000:8.1f}   {s_sim / s_real:.2f}")
     return {"log": str(path), "bins": rows, "zones_with_peak": float(found.mean())}
 
 
@@ -109,7 +128,6 @@ def main() -> None:
     ap.add_argument("--reflectance", type=float, default=0.45, help="panel reflectance (ETH wooden panel ≈ 0.45)")
     ap.add_argument("--frames-per-bin", type=int, default=96, help="simulated frames per range bin")
     ap.add_argument("--tmf-log", type=Path, default=TMF_LOG, help="ams TMF8829 JSON log")
-    ap.add_argument("--tmf-reflectance", type=float, default=0.3, help="reflectance of the simulated TMF8829 planes")
     ap.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
     args = ap.parse_args()
     out = {}
@@ -118,7 +136,7 @@ def main() -> None:
     else:
         print(f"skipped the VL53L5CX check: no flight folder {args.flight}")
     if args.tmf_log.is_file():
-        out["tmf8829"] = tmf8829_check(args.tmf_log, args.tmf_reflectance, seeds=26)
+        out["tmf8829"] = tmf8829_check(args.tmf_log, seeds=26)
     else:
         print(f"skipped the TMF8829 check: no log {args.tmf_log}")
     if args.json:
