@@ -5,35 +5,94 @@ from __future__ import annotations
 import click
 
 
+def _intrinsics(text: str | None):
+    if text is None:
+        return None
+    from dtofsim.frame import intrinsics_matrix
+
+    try:
+        fx, fy, cx, cy = (float(v) for v in text.split(","))
+    except ValueError:
+        raise click.BadParameter(f"expected FX,FY,CX,CY in pixels, got {text!r}", param_hint="--intrinsics") from None
+    return intrinsics_matrix(fx, fy, cx, cy)
+
+
 @click.command("predict")
 @click.option("--checkpoint", required=True, type=click.Path(exists=True, dir_okay=False), help="Checkpoint from `dtofsim train`.")
-@click.option("--rgb", "rgb_path", required=True, type=click.Path(exists=True, dir_okay=False), help="RGB image (png/jpg).")
-@click.option("--zones", "zones_path", required=True, type=click.Path(exists=True, dir_okay=False),
-              help="Zone depths + pixel uv: .npz (depth_m, uv_px[, valid]) or .csv (row,col,depth_m,u_px,v_px[,valid]).")
-@click.option("--sensor", required=True, help="Sensor profile name or TOML path (zone grid and range).")
+@click.option("--rgb", "rgb_path", default=None, type=click.Path(exists=True, dir_okay=False),
+              help="RGB image (png/jpg); optional when --zones carries its image (simulate --out .npz, a shard, "
+                   "a ZJU-L5 frame).")
+@click.option("--zones", "zones_path", required=True, type=click.Path(exists=True),
+              help="The zones: `dtofsim simulate --out` .npz; a shard folder or .h5 file (frame --index); a real log "
+                   "as `dtofsim sensors fit` reads it (ETH Matrix-ToF state_ToF.csv or its folder, a ZJU-L5 .h5 "
+                   "frame); or .npz (depth_m, uv_px[, valid]) / .csv (row,col,depth_m,u_px,v_px[,valid]).")
+@click.option("--index", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Frame of a shard folder / file or of a zone log.")
+@click.option("--sensor", default=None,
+              help="Sensor profile name or TOML path (zone grid, range, geometry); default: the shard's own profile.")
+@click.option("--intrinsics", default=None, metavar="FX,FY,CX,CY",
+              help="RGB intrinsics in pixels, to place a log without pixel positions (ETH); default: the profile "
+                   "camera's field of view.")
 @click.option("--mde-inv", "mde_inv_path", type=click.Path(exists=True, dir_okay=False), default=None,
-              help="(H, W) .npy MDE inverse relative depth, needed by models trained with a prior.")
+              help="(H, W) .npy MDE inverse relative depth, needed by models trained with a prior "
+                   "(not by `dtofsim train --prior none` models).")
 @click.option("--device", default="cpu", show_default=True, help="torch device.")
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False),
               help="Output depth: .npy (float32 m), .png (uint16 mm) or .exr (float32 m, channel Z).")
-def predict(checkpoint, rgb_path, zones_path, sensor, mde_inv_path, device, out) -> None:
+def predict(checkpoint, rgb_path, zones_path, index, sensor, intrinsics, mde_inv_path, device, out) -> None:
     """Write the completed planar depth map of one frame."""
+    from pathlib import Path
+
     import numpy as np
 
     from dtofsim import load_profile
     from dtofsim.model.checkpoint import load_model
-    from dtofsim.model.predict import complete, read_rgb, read_zones, sparse_from_zones, write_depth
+    from dtofsim.model.predict import complete, load_zones, read_rgb, sparse_from_zones, write_depth
 
+    k = _intrinsics(intrinsics)
     try:
-        profile = load_profile(sensor)
+        profile = load_profile(sensor) if sensor is not None else _shard_profile(Path(zones_path))
+        rgb = read_rgb(rgb_path) if rgb_path else None
+        zones = load_zones(zones_path, profile, index=index, rgb_shape=None if rgb is None else rgb.shape[:2],
+                           intrinsics=k)
+        if rgb is None:
+            if zones.rgb is None:
+                raise ValueError(f"--zones {zones_path}: carries no RGB image: pass --rgb")
+            rgb = zones.rgb
+        elif zones.rgb is not None and zones.rgb.shape != rgb.shape:
+            raise ValueError(f"--rgb {rgb_path}: {rgb.shape[1]}x{rgb.shape[0]}, but the zones' pixel positions are in "
+                             f"a {zones.rgb.shape[1]}x{zones.rgb.shape[0]} image")
         model, _ = load_model(checkpoint, device)
-        rgb = read_rgb(rgb_path)
-        depth, valid, uv = read_zones(zones_path, profile.rows, profile.cols)
-        valid &= depth <= profile.range.max_m
-        sparse = sparse_from_zones(depth, valid, uv, rgb.shape[:2])
+        valid = zones.valid & (zones.depth <= profile.range.max_m)
+        sparse = sparse_from_zones(zones.depth, valid, zones.uv, rgb.shape[:2])
         mde_inv = np.load(mde_inv_path).astype(np.float32) if mde_inv_path else None
         pred = complete(model, rgb, sparse, mde_inv, device)
         path = write_depth(out, pred)
-    except (ValueError, FileNotFoundError, KeyError, OSError) as exc:
+    except (ValueError, FileNotFoundError, KeyError, IndexError, OSError) as exc:
         raise click.ClickException(str(exc)) from exc
+    click.echo(f"{zones.source}: {int(valid.sum())}/{valid.size} zones valid")
     click.echo(f"wrote {path} ({pred.shape[1]}x{pred.shape[0]}, {int((sparse > 0).sum())} input points)")
+
+
+def _shard_profile(path):
+    """The profile stored with a shard folder or file (for --zones without --sensor)."""
+    from dtofsim.profile import profile_from_toml_text
+    from dtofsim.shards.manifest import MANIFEST_NAME
+
+    if path.is_dir() and (path / MANIFEST_NAME).is_file():
+        files = sorted(path.glob("shard-*.h5"))
+    elif path.suffix in (".h5", ".hdf5"):
+        files = [path]
+    else:
+        files = []
+    for f in files[:1]:
+        from dtofsim.shards.reader import attrs_dict, open_shard
+
+        try:
+            with open_shard(f) as h:
+                attrs = attrs_dict(h)
+        except (OSError, ValueError):
+            break
+        if "profile_toml" in attrs:
+            return profile_from_toml_text(attrs["profile_toml"], f"{f}:profile_toml")
+    raise ValueError(f"--zones {path}: pass --sensor (only shards carry their own profile)")

@@ -1,6 +1,20 @@
-"""Single-image inference: read an RGB image and a zones file, complete, write depth.
+"""Single-image inference: read an RGB image and its dToF zones, complete, write depth.
 
-Zones file formats (pixel coordinates are in the RGB image given with --rgb; depth is planar
+`load_zones` takes the zones in every form a user has (`dtofsim predict --zones`):
+- what `dtofsim simulate --out m.npz` writes (`zone_depth`, `zone_valid`, `zone_uv`, with the
+  frame's `rgb` and `intrinsics`, so `--rgb` is optional);
+- a shard directory or one shard file, frame `--index` (its RGB comes along too);
+- a real sensor log in the formats `dtofsim sensors fit` reads: an ETH Matrix-ToF `state_ToF.csv`
+  (or its flight folder; VL53L5CX blocks of a timestamp line and 64 `distance_mm,nb_targets,status`
+  lines, frame `--index`, valid = status 5 or 9) and a ZJU-L5 `.h5` frame (`hist_data` mean,
+  `mask`, zone rectangles `fr`, `rgb`). A log without pixel positions (ETH) is placed in the RGB
+  image through the profile: each zone's reading along its nominal centre ray (radial or
+  perpendicular, `range.reports`), moved by the profile's extrinsics and projected with the RGB
+  intrinsics (`--intrinsics`, else the profile camera's field of view) - the geometry `simulate`
+  uses (DEPTHOR++ §III-B). Zones are row-major, zone 0 at the top left of the RGB view;
+- the plain formats below.
+
+Plain zones files (pixel coordinates are in the RGB image given with --rgb; depth is planar
 metres in the RGB camera, as `Measurement.depth`):
 - .npz with arrays `depth_m` (R, C) float (NaN or <= 0 = no return), `uv_px` (R, C, 2) float
   pixel (x, y), and optionally `valid` (R, C) bool (default: finite and > 0). (R, C) must match
@@ -14,7 +28,9 @@ Outputs by extension: .npy float32 metres; .png uint16 millimetres (0 = none, cl
 from __future__ import annotations
 
 import csv
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -23,7 +39,11 @@ from ..atomic import atomic_output
 from ..measurement import sparse_map
 from .net import CompletionNet
 
-__all__ = ["complete", "read_rgb", "read_zones", "write_depth"]
+__all__ = ["ZoneInput", "complete", "default_intrinsics", "load_zones", "read_eth_tof_frame", "read_rgb", "read_zones",
+           "write_depth", "zones_from_ranges"]
+
+ST_VALID_STATUS = (5, 9)
+"""VL53L5CX target status codes that mean a valid range (ST UM2884), as `sensors fit` reads them."""
 
 
 def read_rgb(path: str | Path) -> np.ndarray:
@@ -80,6 +100,191 @@ def read_zones(path: str | Path, rows: int, cols: int) -> tuple[np.ndarray, np.n
     return np.where(valid, depth, np.nan).astype(np.float32), valid, uv
 
 
+@dataclass(frozen=True)
+class ZoneInput:
+    """One frame's zones for prediction: depth (R, C) planar m in the RGB camera, NaN = none;
+    valid (R, C); uv (R, C, 2) pixel (x, y) in the RGB image; the RGB (H, W, 3) uint8 and its K
+    when the source carries them; `source` says what was read."""
+
+    depth: np.ndarray
+    valid: np.ndarray
+    uv: np.ndarray
+    rgb: np.ndarray | None
+    intrinsics: np.ndarray | None
+    source: str
+
+
+def default_intrinsics(profile: Any, width: int, height: int) -> np.ndarray:
+    """K of an RGB image of `width`×`height` from the profile camera's horizontal field of view
+    (square pixels, principal point at the centre), for logs that come without intrinsics."""
+    from ..frame import intrinsics_matrix
+
+    fx = 0.5 * width / np.tan(np.deg2rad(profile.camera.hfov_deg) / 2)
+    return intrinsics_matrix(fx, fx, (width - 1) / 2, (height - 1) / 2)
+
+
+def zones_from_ranges(profile: Any, range_m: np.ndarray, valid: np.ndarray,
+                      k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Real readings (R, C) → (planar depth in the RGB camera, valid, uv): the point at the
+    reading along each zone's nominal centre ray (`range.reports` says radial or perpendicular),
+    through the profile's extrinsics, projected with K. No-return zones are placed at 1 m."""
+    from ..sim.geometry import project, rotation_matrix, zone_rays
+
+    centre = zone_rays(profile, samples=1).centre.reshape(-1, 3)  # unit rays, sensor frame
+    r = np.asarray(range_m, np.float64).reshape(-1)
+    ok = np.asarray(valid, bool).reshape(-1) & np.isfinite(r) & (r > 0)
+    radial = r / centre[:, 2] if profile.range.reports == "perpendicular" else r
+    rot = rotation_matrix(profile.extrinsics.rotation_deg)
+    t = np.asarray(profile.extrinsics.translation_m, np.float64)
+    pts = centre * np.where(ok, radial, 1.0)[:, None] @ rot.T + t
+    uv, z = project(pts, np.asarray(k, np.float64))
+    ok &= z > 0
+    shape = (profile.rows, profile.cols)
+    return (np.where(ok, z, np.nan).astype(np.float32).reshape(shape), ok.reshape(shape),
+            uv.astype(np.float32).reshape(*shape, 2))
+
+
+def read_eth_tof_frame(path: str | Path, index: int) -> tuple[np.ndarray, np.ndarray]:
+    """(distance_m (8, 8), valid (8, 8)) of frame `index` of an ETH Matrix-ToF `state_ToF.csv`.
+
+    A small reader of its own: `dtofsim.fit.logs` reads the same files but keeps only readings
+    that have a Vicon reference, and prediction needs every zone of one frame."""
+    path = Path(path)
+    try:
+        raw = np.loadtxt(path, delimiter=",", dtype=np.float64, ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"--zones {path}: not a VL53L5CX zone log (blocks of 65 lines "
+                         f"'distance_mm,nb_targets,status'): {exc}") from None
+    if raw.shape[1] != 3 or raw.shape[0] == 0 or raw.shape[0] % 65:
+        raise ValueError(f"--zones {path}: expected blocks of 65 lines of 3 columns (a timestamp line, then 64 "
+                         f"zones), got {raw.shape[0]} lines of {raw.shape[1]} columns")
+    blocks = raw.reshape(-1, 65, 3)
+    if not 0 <= index < len(blocks):
+        raise ValueError(f"--index {index}: {path} holds {len(blocks)} frames")
+    b = blocks[index, 1:]
+    valid = np.isin(b[:, 2].astype(np.int64), ST_VALID_STATUS) & (b[:, 1] > 0)
+    return (b[:, 0] / 1000.0).reshape(8, 8), valid.reshape(8, 8)
+
+
+def _shard_zones(path: Path, index: int) -> tuple[dict[str, Any], str, str]:
+    """(record, sensor name, profile TOML) of frame `index` of a shard directory or file."""
+    from ..shards.reader import attrs_dict, open_shard, read_frame
+
+    keys = ("rgb", "intrinsics", "zone_depth", "zone_valid", "zone_uv", "frame_index")
+    if path.is_dir():
+        from ..data import ShardDataset
+
+        ds = ShardDataset(path)
+        try:
+            ds.locate(index)  # IndexError naming the folder and its length
+            rec = ds.record(index)
+            return rec, ds.attrs["sensor"], ds.attrs["profile_toml"]
+        finally:
+            ds.close()
+    with open_shard(path) as f:
+        attrs = attrs_dict(f)
+        n = int(attrs["num_frames"])
+        if not 0 <= index < n:
+            raise ValueError(f"--index {index}: {path} holds {n} frames")
+        return read_frame(f, index, keys), attrs["sensor"], attrs["profile_toml"]
+
+
+def load_zones(path: str | Path, profile: Any, *, index: int = 0, rgb_shape: tuple[int, int] | None = None,
+               intrinsics: np.ndarray | None = None) -> ZoneInput:
+    """The zones of `path` in any supported form (see the module docstring), on `profile`'s grid.
+
+    `rgb_shape` (H, W) of the RGB image given separately and `intrinsics` (its K) are used to
+    place a log without pixel positions; `index` picks the frame of a shard or a log."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"--zones {path}: no such file or folder")
+    rows, cols = profile.rows, profile.cols
+
+    def grid(a: np.ndarray, what: str) -> None:
+        if a.shape[:2] != (rows, cols):
+            raise ValueError(f"--zones {path}: {what} has {a.shape[0]}x{a.shape[1]} zones, the sensor "
+                             f"{profile.name} has {rows}x{cols}")
+
+    if path.is_dir() and (path / "state_ToF.csv").is_file():
+        path = path / "state_ToF.csv"
+    is_h5 = path.suffix in (".h5", ".hdf5")
+    if path.is_dir() or (is_h5 and _is_shard(path)):
+        rec, sensor, _ = _shard_zones(path, index)
+        grid(rec["zone_depth"], f"the shard (sensor {sensor})")
+        valid = np.asarray(rec["zone_valid"], bool)
+        depth = np.where(valid, rec["zone_depth"], np.nan).astype(np.float32)
+        return ZoneInput(depth, valid, np.asarray(rec["zone_uv"], np.float32), np.asarray(rec["rgb"]),
+                         np.asarray(rec["intrinsics"], np.float64), f"shard {path} frame {index}")
+    if is_h5:  # a ZJU-L5 frame
+        import h5py
+
+        try:
+            with h5py.File(path, "r") as h:
+                hist = np.asarray(h["hist_data"], np.float64).reshape(-1, 2)
+                rects = np.asarray(h["fr"], np.float64).reshape(-1, 4)
+                mask = np.asarray(h["mask"]).reshape(-1).astype(bool)
+                rgb = np.asarray(h["rgb"], np.uint8) if "rgb" in h else None
+        except (OSError, KeyError) as exc:
+            raise ValueError(f"--zones {path}: neither a dtofsim shard nor a ZJU-L5 frame "
+                             f"(hist_data, fr, mask): {exc}") from None
+        if hist.shape[0] != rows * cols:
+            raise ValueError(f"--zones {path}: {hist.shape[0]} zones, the sensor {profile.name} has {rows}x{cols}")
+        valid = mask & np.isfinite(hist[:, 0]) & (hist[:, 0] > 0)
+        uv = np.stack([(rects[:, 1] + rects[:, 3]) / 2, (rects[:, 0] + rects[:, 2]) / 2], -1)  # fr = y0, x0, y1, x1
+        depth = np.where(valid, hist[:, 0], np.nan)  # ZJU-L5 stores planar depth
+        return ZoneInput(depth.astype(np.float32).reshape(rows, cols), valid.reshape(rows, cols),
+                         uv.astype(np.float32).reshape(rows, cols, 2), rgb, None, f"ZJU-L5 frame {path}")
+    if path.suffix == ".npz":
+        with np.load(path) as z:
+            files = set(z.files)
+            if "zone_depth" in files:  # `dtofsim simulate --out`
+                for key in ("zone_valid", "zone_uv"):
+                    if key not in files:
+                        raise ValueError(f"--zones {path}: missing array '{key}' (have {sorted(files)})")
+                valid = np.asarray(z["zone_valid"], bool)
+                grid(valid, "zone_valid")
+                depth = np.where(valid, z["zone_depth"], np.nan).astype(np.float32)
+                rgb = np.asarray(z["rgb"], np.uint8) if "rgb" in files else None
+                k = np.asarray(z["intrinsics"], np.float64) if "intrinsics" in files else None
+                return ZoneInput(depth, valid, np.asarray(z["zone_uv"], np.float32), rgb, k,
+                                 f"simulate output {path}")
+    if path.suffix == ".csv" and _is_eth_tof(path):
+        if (rows, cols) != (8, 8):
+            raise ValueError(f"--zones {path}: an ETH Matrix-ToF log has 8x8 zones, the sensor {profile.name} "
+                             f"has {rows}x{cols}")
+        if rgb_shape is None:
+            raise ValueError(f"--zones {path}: a zone log carries no image: pass --rgb")
+        rng, ok = read_eth_tof_frame(path, index)
+        h, w = rgb_shape
+        k = default_intrinsics(profile, w, h) if intrinsics is None else np.asarray(intrinsics, np.float64)
+        depth, valid, uv = zones_from_ranges(profile, rng, ok, k)
+        how = "given intrinsics" if intrinsics is not None else f"the profile camera's {profile.camera.hfov_deg:g}° FoV"
+        return ZoneInput(depth, valid, uv, None, k, f"ETH Matrix-ToF log {path} frame {index} (placed with {how})")
+    depth, valid, uv = read_zones(path, rows, cols)
+    return ZoneInput(depth, valid, uv, None, None, f"zones file {path}")
+
+
+def _is_shard(path: Path) -> bool:
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            return "zone_depth" in f and "job_id" in f.attrs
+    except OSError:
+        return False
+
+
+def _is_eth_tof(path: Path) -> bool:
+    """A headerless 3-column numeric CSV (ETH Matrix-ToF `state_ToF.csv`), not the plain zones CSV."""
+    with open(path, newline="") as f:
+        first = f.readline().strip().split(",")
+    try:
+        [float(x) for x in first]
+    except ValueError:
+        return False
+    return len(first) == 3
+
+
 @torch.no_grad()
 def complete(model: CompletionNet, rgb: np.ndarray, sparse: np.ndarray, mde_inv: np.ndarray | None = None,
              device: str | torch.device = "cpu") -> np.ndarray:
@@ -92,7 +297,8 @@ def complete(model: CompletionNet, rgb: np.ndarray, sparse: np.ndarray, mde_inv:
     p = None
     if model.cfg.use_prior:
         if mde_inv is None:
-            raise ValueError(f"the checkpoint's model ({model.cfg.name}) needs an MDE prior: pass --mde-inv FILE.npy")
+            raise ValueError(f"the checkpoint's model ({model.cfg.name}) needs an MDE prior: pass --mde-inv FILE.npy, "
+                             "or use a model trained without one (`dtofsim train --prior none`)")
         if mde_inv.shape != sparse.shape:
             raise ValueError(f"--mde-inv: shape {mde_inv.shape} does not match the image {sparse.shape}")
         p = torch.from_numpy(np.asarray(mde_inv, np.float32))[None, None].to(device)
