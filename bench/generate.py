@@ -17,6 +17,7 @@ uncompressed write), since absolute numbers depend on the machine's load.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import shutil
 import tempfile
 import time
@@ -243,13 +244,79 @@ def io_only(args: argparse.Namespace, tmp: Path) -> None:
     d.mkdir()
     shutil.copy(tmp / "io-blosc-lz4.h5", d / "shard-00000.h5")
     man = Manifest(job=spec.job(profile), frames_total=n, shard_size=n)
-    man.shards["shard-00000.h5"] = rec_lz4
+    man.shards["shard-00000.h5"] = dataclasses.replace(rec_lz4, name="shard-00000.h5")
     man.save(d)
     ds = ShardDataset(d)
     t0 = time.perf_counter()
     for i in range(len(ds)):
         ds[i]
     print(f"ShardDataset read ({args.io_resolution[0]}x{args.io_resolution[1]}): {n / (time.perf_counter() - t0):.1f} frames/s")
+    read_cost(d, tmp, n)
+
+
+def unchecked_copy(src: Path, dst: Path) -> None:
+    """The same shard laid out as schema 1.0 wrote it: no Fletcher-32, per-frame datasets under
+    4 KiB contiguous, no attrs_sha256 (the baseline of the read-cost ratio)."""
+    import h5py
+
+    from dtofsim.shards.schema import DATASETS, compression_kwargs
+    from dtofsim.shards.writer import LIBVER, SMALL_FRAME_BYTES
+
+    with h5py.File(src, "r") as f, h5py.File(dst, "w", libver=LIBVER, track_order=True) as g:
+        filters = {k: v for k, v in compression_kwargs(str(f.attrs["compression"])).items() if k != "fletcher32"}
+        for key, value in f.attrs.items():
+            if key != "attrs_sha256":
+                g.attrs[key] = value
+        g.attrs["schema_version"] = "1.0"
+        for name, ds in f.items():
+            if ds.dtype.kind == "O":
+                g.create_dataset(name, data=ds.asstr()[()], dtype=h5py.string_dtype("utf-8"), track_times=False)
+                continue
+            data = ds[()]
+            if "H" in DATASETS[name].dims or data[0].nbytes >= SMALL_FRAME_BYTES:
+                g.create_dataset(name, data=data, chunks=(1, *data.shape[1:]), track_times=False, **filters)
+            else:
+                g.create_dataset(name, data=data, track_times=False)
+
+
+def read_cost(checked_dir: Path, tmp: Path, n: int, reps: int = 5) -> None:
+    """Issue 14: the content checks on read (Fletcher-32 on every chunk, attrs_sha256 on open)
+    against the same shard without them; passes interleaved, best of `reps` each."""
+    import h5py
+
+    from dtofsim.data import ShardDataset
+    from dtofsim.shards.manifest import Manifest, file_sha256
+
+    plain = tmp / "io-dir-unchecked"
+    plain.mkdir()
+    unchecked_copy(checked_dir / "shard-00000.h5", plain / "shard-00000.h5")
+    man = Manifest.load(checked_dir)
+    rec = man.shards["shard-00000.h5"]
+    path = plain / "shard-00000.h5"
+    man.shards["shard-00000.h5"] = dataclasses.replace(rec, bytes=path.stat().st_size, sha256=file_sha256(path))
+    man.save(plain)
+
+    def dataset_pass(d: Path) -> None:
+        ds = ShardDataset(d)
+        for i in range(len(ds)):
+            ds[i]
+        ds.close()
+
+    def h5py_pass(d: Path) -> None:
+        with h5py.File(d / "shard-00000.h5", "r") as f:
+            for i in range(n):
+                for key in ("rgb", "depth", "zone_depth", "zone_uv"):
+                    f[key][i]
+
+    for label, fn in (("ShardDataset", dataset_pass), ("h5py rgb+depth+zones", h5py_pass)):
+        fn(checked_dir), fn(plain)  # warm page cache and imports
+        t_checked, t_plain = [], []
+        for _ in range(reps):
+            t_checked.append(best(lambda f=fn: f(checked_dir), 1))
+            t_plain.append(best(lambda f=fn: f(plain), 1))
+        a, b = min(t_checked), min(t_plain)
+        print(f"read cost of the content checks, {label}: {n / a:.1f} frames/s checked (schema 1.1) vs "
+              f"{n / b:.1f} unchecked (1.0 layout): {a / b:.3f}x the time (goal <= 1.10x)")
 
 
 def main() -> None:
