@@ -167,3 +167,34 @@ def test_real_eth_flight_log() -> None:
     folder = next(p.parent for p in sorted(SHARED_ETH.rglob("state_ToF.csv")))
     z = load_zones(folder, load_profile("vl53l5cx"), index=10, rgb_shape=(480, 640))
     assert z.valid.any() and np.nanmax(z.depth) < 4.0 and np.isfinite(z.uv).all()
+
+
+@pytest.mark.slow
+def test_readme_predict_block_runs(run, tmp_path) -> None:
+    """The README's "Depth for your own frames" commands, scaled down (2 steps, 80×60)."""
+    import re
+    import shlex
+    import subprocess
+    import sys
+
+    import cv2
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = next(b for b in re.findall(r"```bash\n(.*?)```", readme, flags=re.S) if "--prior none" in b)
+    (tmp_path / "train").symlink_to(run / "shards")
+    (tmp_path / "val").symlink_to(run / "shards")
+    cv2.imwrite(str(tmp_path / "photo.png"), np.full((60, 80, 3), 128, np.uint8))
+    _eth_log(tmp_path / "state_ToF.csv", [np.full(64, 1200.0 + 10 * i) for i in range(11)])
+    subs = {r"--steps \d+": "--steps 2", r"--resolution \d+x\d+": "--resolution 80x60"}
+    for line in block.strip().splitlines():
+        line = line.split("#")[0].strip()
+        for a, b in subs.items():
+            line = re.sub(a, b, line)
+        args = shlex.split(line)
+        assert args[0] == "dtofsim"
+        r = subprocess.run([sys.executable, "-m", "dtofsim.cli.main", *args[1:]], cwd=tmp_path, capture_output=True,
+                           text=True, timeout=600)
+        assert r.returncode == 0, f"{line}\n{r.stdout[-1500:]}\n{r.stderr[-1500:]}"
+    for name in ("depth.png", "depth3.png", "depth-eth.png"):
+        png = cv2.imread(str(tmp_path / name), cv2.IMREAD_UNCHANGED)
+        assert png.dtype == np.uint16 and png.shape == (60, 80) and png.max() > 0
