@@ -136,7 +136,7 @@ def execute_run(task: RunTask) -> dict[str, Any]:
             resume = (run_dir / "last.pt").is_file()
             t0 = time.monotonic()
             trainer = Trainer(tcfg, train_set, val_set, run_dir, resume=resume)
-            result = trainer.run() if trainer.step < tcfg.steps else {"step": trainer.step, "val": None}
+            result: dict[str, Any] = trainer.run() if trainer.step < tcfg.steps else {"step": trainer.step, "val": None}
             train_s = time.monotonic() - t0
             # best.pt = lowest validation RMSE; absent only if validation never gave a finite RMSE
             ckpt = "best.pt" if (run_dir / "best.pt").is_file() else "last.pt"
@@ -426,9 +426,9 @@ def _execute(tasks: list[RunTask], engine: str, workers: int, log: Any) -> list[
         import multiprocessing as mp
 
         with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=mp.get_context("spawn")) as pool:
-            pending = {pool.submit(_pool_run, t) for t in tasks}
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            futures = {pool.submit(_pool_run, t) for t in tasks}
+            while futures:
+                done, futures = wait(futures, return_when=FIRST_COMPLETED)
                 for fut in done:
                     finished(fut.result())
     return results
@@ -453,6 +453,6 @@ def _baselines(cfg: AblationConfig, test_dir: Path, test_id: str, out: Path, log
                         batch_size=cfg.eval_batch_size)
     finally:
         torch.set_num_threads(old_threads)
-    rows = {name: {k: _finite(v) for k, v in m.items()} for name, m in rows.items()}
-    atomic_write_text(path, json.dumps({"test_job": test_id, "prior": cfg.prior, "rows": rows}, indent=2) + "\n")
-    return rows
+    finite = {name: {k: _finite(v) for k, v in m.items()} for name, m in rows.items()}  # JSON: NaN → null
+    atomic_write_text(path, json.dumps({"test_job": test_id, "prior": cfg.prior, "rows": finite}, indent=2) + "\n")
+    return finite
