@@ -166,5 +166,6 @@ def render_rgb_linear(scene: Any, camera: Camera, *, spp: int, seed: int, max_de
     )
     integrator = mi.load_dict({"type": "path", "max_depth": int(max_depth)})
     with single_thread():  # film accumulation order fixed: same bytes every run (variant.single_thread)
-        img = mi.render(scene, sensor=sensor, integrator=integrator, spp=int(spp), seed=int(seed))
+        # mitsuba's stub types seed as UInt32, though its own default is the int 0 (ints convert)
+        img = mi.render(scene, sensor=sensor, integrator=integrator, spp=int(spp), seed=int(seed))  # type: ignore[arg-type]
         return np.array(img, dtype=np.float32, copy=True)  # evaluated inside the one-thread block
