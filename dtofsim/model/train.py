@@ -176,8 +176,8 @@ def validate(model: CompletionNet, dataset: Dataset, prior_mode: str, seed: int 
              max_items: int = 0, device: str | torch.device = "cpu", precision: str = "auto") -> dict[str, float]:
     """Metrics (dtofsim.metrics, per image then averaged) and mean SILog loss on `dataset`."""
     device = resolve_device(device)
-    n = len(dataset) if max_items <= 0 else min(max_items, len(dataset))  # type: ignore[arg-type]
-    ds = dataset if isinstance(dataset, Indexed) else Indexed(dataset)
+    ds = dataset if isinstance(dataset, Indexed) else Indexed(dataset)  # sized, unlike a bare torch Dataset
+    n = len(ds) if max_items <= 0 else min(max_items, len(ds))
     loader = DataLoader(torch.utils.data.Subset(ds, range(n)), batch_size=batch_size, shuffle=False)
     was_training = model.training
     model.eval()
@@ -217,6 +217,7 @@ class Trainer:
         self.model_cfg = get_config(cfg.model, **overrides)
         self.model = CompletionNet(self.model_cfg).to(self.device)
         if cfg.channels_last:
+            # torch's stub for Module.to lists no memory_format overload; the documented call takes it
             self.model = self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.max_lr, weight_decay=cfg.weight_decay)
         self.sched = torch.optim.lr_scheduler.OneCycleLR(

@@ -30,8 +30,10 @@ LOCK_NAME = ".dtofsim.lock"
 
 try:
     import fcntl
+
+    _HAVE_FCNTL = True
 except ImportError:  # pragma: no cover  (not POSIX)
-    fcntl = None  # type: ignore[assignment]
+    _HAVE_FCNTL = False
 
 _HELD: dict[str, tuple[int, int]] = {}  # resolved directory -> (fd, depth), this process
 
@@ -77,7 +79,7 @@ def _acquire_fd(path: Path) -> tuple[int, dict[str, Any]]:
     while True:
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
         try:
-            if fcntl is not None:
+            if _HAVE_FCNTL:
                 try:
                     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 except OSError as err:
