@@ -36,10 +36,10 @@ PRESETS: dict[str, Preset] = {
     "physical": Preset("physical", (), "histogram peak-return physics only"),
     "depthor++": Preset("physical", all_components(), f"physics + {', '.join(all_components())} (DEPTHOR++ §III-B)"),
     "deltar": Preset("baseline:deltar", (), "Deltar (ECCV 2022): GT histogram per block, largest-mass run"),
-    "deltar-train": Preset("baseline:deltar-train", (), "Deltar training setting: deltar with ~34 % of zones dropped"),
-    "mipi": Preset("baseline:mipi", (), "MIPI 2022 RGB+ToF challenge: staggered spots, pincushion, depth noise"),
+    "deltar-train": Preset("baseline:deltar-train", (), "Deltar training setting: 6×6 blocks of 64 px on the crop, ~29 % of zones dropped"),
+    "mipi": Preset("baseline:mipi", (), "MIPI 2022 RGB+ToF challenge: staggered spots, pincushion about a random centre, exact GT"),
     "dvsr": Preset("baseline:dvsr", (), "DVSR (CVPR 2023): albedo/d² weighted argmax per 16×16 block"),
-    "depthor": Preset("baseline:depthor", (), "DEPTHOR (ICCV 2025): material errors, misalignment, outliers"),
+    "depthor": Preset("baseline:depthor", (), "DEPTHOR (ICCV 2025): Hypersim pre-processing, material errors, misalignment, outliers"),
 }
 """Preset name → `Preset`."""
 
