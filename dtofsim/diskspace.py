@@ -18,9 +18,13 @@ from pathlib import Path
 __all__ = ["RESERVE_BYTES", "DiskFullError", "device_of", "ensure_free", "free_bytes", "is_enospc",
            "translate_enospc"]
 
-RESERVE_BYTES = 1 << 20
+RESERVE_BYTES = 256 << 10
 """Kept free after a shard is written, for the manifest rewrite that follows it (a few kB) and
-file-system block rounding."""
+file-system block rounding; counted in the "needed" of the message."""
+
+
+def _mb(n: int) -> str:
+    return f"{n / 1e6:.1f}" if n >= 10e6 else f"{n / 1e6:.2f}"
 
 
 class DiskFullError(OSError):
@@ -28,8 +32,8 @@ class DiskFullError(OSError):
 
     def __init__(self, device: str, path: str, needed: int | None, free: int | None) -> None:
         self.device, self.path, self.needed, self.free = device, str(path), needed, free
-        need = "?" if needed is None else f"{needed / 1e6:.1f}"
-        have = "?" if free is None else f"{free / 1e6:.1f}"
+        need = "?" if needed is None else _mb(needed)
+        have = "?" if free is None else _mb(free)
         super().__init__(errno.ENOSPC, f"no space left on {device} while writing {path} "
                                        f"({need} MB needed, {have} MB free)")
 

@@ -28,7 +28,7 @@ from dtofsim.shards.lock import LOCK_NAME, DirectoryLocked, directory_lock
 from dtofsim.shards.manifest import Manifest
 
 SPEC = dict(sensor="vl53l5cx", source="synthetic", seed=5, resolution=(32, 24), components=())
-FULL_MSG = re.compile(r"no space left on .+ while writing .+shard-0000\d\.h5 \(\d+\.\d MB needed, \d+\.\d MB free\)")
+FULL_MSG = re.compile(r"no space left on .+ while writing .+shard-0000\d\.h5 \(\d+\.\d\d? MB needed, \d+\.\d\d? MB free\)")
 REPO = Path(__file__).resolve().parents[1]
 
 
