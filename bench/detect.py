@@ -99,16 +99,30 @@ def cpu_pair(fa, fb, reps: int = 60) -> tuple[float, float]:
     return float(np.median(ta)), float(np.median(tb))
 
 
+def peak_rss_bytes() -> int:
+    """This process's peak RSS. Linux's VmHWM starts afresh at exec; ru_maxrss keeps the high-water
+    mark of the parent at fork (here: the parent's N×N matrices), so it is only the fallback."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
 def child(n: int, cfg: str) -> None:
     import torch
 
     torch.set_num_threads(2 if cfg.endswith("2thr") else 1)
     d, r, uv = points(n)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = detect_anomalies(d, r, uv, **CONFIGS[cfg])
-    dt = time.perf_counter() - t0
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    print(json.dumps(dict(n=n, cfg=cfg, seconds=dt, peak_rss_bytes=rss, anomalies=int(res.mask.sum()))))
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+    rss = peak_rss_bytes()
+    print(json.dumps(dict(n=n, cfg=cfg, seconds=dt, cpu_seconds=cpu, peak_rss_bytes=rss,
+                          anomalies=int(res.mask.sum()))))
 
 
 def main() -> None:
@@ -146,7 +160,7 @@ def main() -> None:
             out = subprocess.run([sys.executable, __file__, "--child", str(a.large), cfg],
                                  capture_output=True, text=True, check=True)
             rec = json.loads(out.stdout.strip().splitlines()[-1])
-            print(f"{a.large:>7} {cfg:<16} {rec['seconds']:>9.1f} s  peak RSS {rec['peak_rss_bytes'] / 2**20:.0f} MiB "
+            print(f"{a.large:>7} {cfg:<16} {rec['seconds']:>9.1f} s (CPU {rec['cpu_seconds']:.1f} s)  peak RSS {rec['peak_rss_bytes'] / 2**20:.0f} MiB "
                   f"(whole process incl. numpy/torch imports); naive would need {8 * a.large**2 / 1e9:.0f} GB per N×N matrix", flush=True)
 
 
