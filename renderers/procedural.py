@@ -389,7 +389,7 @@ def build_scene(desc: dict[str, Any], *, lights: bool = True, extra: dict[str, A
     slots = {g: _tier(len(groups[g]), t) for g, t in _SHAPE_TIERS.items()}
     bsdf_slots = {k: _tier(kinds[k], t) for k, t in _BSDF_TIERS.items()}
     used_iors = {_ior(m) for m in mats if m["kind"] == "glass"}
-    bsdf_slots["glass"] = max(bsdf_slots["glass"], kinds["glass"] + len(_GLASS_IORS) - len(used_iors))
+    bsdf_slots["glass"] += len(_GLASS_IORS)  # room for every index, however many the room uses
     shapes_total = sum(n for g, n in slots.items() if g != "area_light")
     bsdf_total = sum(bsdf_slots.values())
     slots["rectangle"] += max(0, bsdf_total - shapes_total)  # spare BSDFs need shapes to sit on
