@@ -1,8 +1,36 @@
-"""Option parsers shared by the commands, so one option means one thing everywhere."""
+"""Option parsers shared by the commands, so one option means one thing everywhere, and the
+translation of library errors into the commands' flags."""
 
 from __future__ import annotations
 
+import re
+from collections.abc import Mapping
+
 import click
+
+
+def flag_message(exc: BaseException, flags: Mapping[str, str]) -> str:
+    """A library error in the terms of the command that called it.
+
+    Library errors name the function's parameters, not flags: a message starts with the parameter
+    (`zones /x.csv: no such file`, `source: empty; ...`), hints spell a call (`pass resume=True`,
+    `e.g. prior='synthetic'`) or quote the name (`pass ``rgb_shape```). `flags` maps those
+    parameter names to the command's options (`{"zones": "--zones"}`); the result reads as if the
+    library had named flags: `--zones /x.csv: no such file`, `pass --resume`, `e.g. --prior synthetic`.
+    """
+    text = str(exc)
+    for name, flag in flags.items():
+        n = re.escape(name)
+        text = re.sub(rf"^{n}(?=[\s:])", flag, text)
+        text = re.sub(rf"(?<![\w-]){n}=True\b", flag, text)
+        text = re.sub(rf"(?<![\w-]){n}=(['\"]?)([^'\"\s,;)]+)\1", rf"{flag} \2", text)
+        text = text.replace(f"`{name}`", flag)
+    return text
+
+
+def library_error(exc: BaseException, flags: Mapping[str, str]) -> click.ClickException:
+    """`click.ClickException` (exit status 1) with `flag_message(exc, flags)`."""
+    return click.ClickException(flag_message(exc, flags))
 
 
 def parse_resolution(ctx: click.Context | None, param: click.Parameter | None,

@@ -4,6 +4,12 @@ from __future__ import annotations
 
 import click
 
+from .options import library_error
+
+FLAGS = {"zones": "--zones", "rgb": "--rgb", "rgb_shape": "--rgb", "index": "--index", "mde_inv": "--mde-inv",
+         "path": "--out"}
+"""The library's parameter names (in its error messages) → this command's options."""
+
 
 def _intrinsics(text: str | None):
     if text is None:
@@ -69,7 +75,7 @@ def predict(checkpoint, rgb_path, zones_path, index, sensor, intrinsics, mde_inv
         pred = complete(model, rgb, sparse, mde_inv, device)
         path = write_depth(out, pred)
     except (ValueError, FileNotFoundError, KeyError, IndexError, OSError) as exc:
-        raise click.ClickException(str(exc)) from exc
+        raise library_error(exc, FLAGS) from exc
     click.echo(f"{zones.source}: {int(valid.sum())}/{valid.size} zones valid")
     click.echo(f"wrote {path} ({pred.shape[1]}x{pred.shape[0]}, {int((sparse > 0).sum())} input points)")
 

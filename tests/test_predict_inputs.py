@@ -105,7 +105,7 @@ def test_eth_log_is_placed_through_the_profile_geometry(tmp_path) -> None:
     assert not bad.valid.any()
     with pytest.raises(ValueError, match="holds 2 frames"):
         load_zones(log, profile, index=2, rgb_shape=(60, 80))
-    with pytest.raises(ValueError, match="pass --rgb"):
+    with pytest.raises(ValueError, match="pass `rgb_shape`"):
         load_zones(log, profile)
     d_r, _, _ = zones_from_ranges(load_profile("tmf8829-16x16"), np.full((16, 16), 2.0), np.ones((16, 16), bool),
                                   z.intrinsics)
@@ -157,7 +157,7 @@ def test_a_prior_model_without_a_prior_points_to_the_no_prior_model() -> None:
 
     model = build("tiny")
     assert model.cfg.use_prior
-    with pytest.raises(ValueError, match="--prior none"):
+    with pytest.raises(ValueError, match="prior='none'"):
         complete(model, np.zeros((32, 32, 3), np.uint8), np.zeros((32, 32), np.float32))
 
 

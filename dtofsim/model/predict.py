@@ -52,7 +52,7 @@ def read_rgb(path: str | Path) -> np.ndarray:
 
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
-        raise ValueError(f"--rgb {path}: not a readable image")
+        raise ValueError(f"rgb {path}: not a readable image")
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
@@ -60,19 +60,19 @@ def read_zones(path: str | Path, rows: int, cols: int) -> tuple[np.ndarray, np.n
     """(depth_m (R,C) float32 NaN none, valid (R,C) bool, uv_px (R,C,2) float32) from .npz / .csv."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"--zones {path}: no such file")
+        raise FileNotFoundError(f"zones {path}: no such file")
     if path.suffix == ".npz":
         with np.load(path) as z:
             for key in ("depth_m", "uv_px"):
                 if key not in z:
-                    raise ValueError(f"--zones {path}: missing array '{key}' (have {sorted(z.files)})")
+                    raise ValueError(f"zones {path}: missing array '{key}' (have {sorted(z.files)})")
             depth = np.asarray(z["depth_m"], np.float32)
             uv = np.asarray(z["uv_px"], np.float32)
             valid = np.asarray(z["valid"], bool) if "valid" in z else None
         if depth.shape != (rows, cols):
-            raise ValueError(f"--zones {path}: depth_m has shape {depth.shape}, the sensor has {rows}x{cols} zones")
+            raise ValueError(f"zones {path}: depth_m has shape {depth.shape}, the sensor has {rows}x{cols} zones")
         if uv.shape != (rows, cols, 2):
-            raise ValueError(f"--zones {path}: uv_px has shape {uv.shape}, expected {(rows, cols, 2)}")
+            raise ValueError(f"zones {path}: uv_px has shape {uv.shape}, expected {(rows, cols, 2)}")
     elif path.suffix == ".csv":
         depth = np.full((rows, cols), np.nan, np.float32)
         uv = np.zeros((rows, cols, 2), np.float32)
@@ -81,20 +81,20 @@ def read_zones(path: str | Path, rows: int, cols: int) -> tuple[np.ndarray, np.n
             reader = csv.DictReader(f)
             need = {"row", "col", "depth_m", "u_px", "v_px"}
             if reader.fieldnames is None or not need <= set(reader.fieldnames):
-                raise ValueError(f"--zones {path}: header must contain {sorted(need)}, got {reader.fieldnames}")
+                raise ValueError(f"zones {path}: header must contain {sorted(need)}, got {reader.fieldnames}")
             for n, rec in enumerate(reader, start=2):
                 try:
                     r, c = int(rec["row"]), int(rec["col"])
                     d = float(rec["depth_m"]) if rec["depth_m"].strip() else np.nan
                     u, v = float(rec["u_px"]), float(rec["v_px"])
                 except ValueError as exc:
-                    raise ValueError(f"--zones {path}: line {n}: {exc}") from exc
+                    raise ValueError(f"zones {path}: line {n}: {exc}") from exc
                 if not (0 <= r < rows and 0 <= c < cols):
-                    raise ValueError(f"--zones {path}: line {n}: zone ({r}, {c}) outside the {rows}x{cols} grid")
+                    raise ValueError(f"zones {path}: line {n}: zone ({r}, {c}) outside the {rows}x{cols} grid")
                 depth[r, c], uv[r, c] = d, (u, v)
                 valid[r, c] = bool(int(rec["valid"])) if rec.get("valid", "").strip() else True
     else:
-        raise ValueError(f"--zones {path}: unknown format {path.suffix!r} (use .npz or .csv)")
+        raise ValueError(f"zones {path}: unknown format {path.suffix!r} (use .npz or .csv)")
     ok = np.isfinite(depth) & (depth > 0)
     valid = ok if valid is None else (valid & ok)
     return np.where(valid, depth, np.nan).astype(np.float32), valid, uv
@@ -153,14 +153,14 @@ def read_eth_tof_frame(path: str | Path, index: int) -> tuple[np.ndarray, np.nda
     try:
         raw = np.loadtxt(path, delimiter=",", dtype=np.float64, ndmin=2)
     except (OSError, ValueError) as exc:
-        raise ValueError(f"--zones {path}: not a VL53L5CX zone log (blocks of 65 lines "
+        raise ValueError(f"zones {path}: not a VL53L5CX zone log (blocks of 65 lines "
                          f"'distance_mm,nb_targets,status'): {exc}") from None
     if raw.shape[1] != 3 or raw.shape[0] == 0 or raw.shape[0] % 65:
-        raise ValueError(f"--zones {path}: expected blocks of 65 lines of 3 columns (a timestamp line, then 64 "
+        raise ValueError(f"zones {path}: expected blocks of 65 lines of 3 columns (a timestamp line, then 64 "
                          f"zones), got {raw.shape[0]} lines of {raw.shape[1]} columns")
     blocks = raw.reshape(-1, 65, 3)
     if not 0 <= index < len(blocks):
-        raise ValueError(f"--index {index}: {path} holds {len(blocks)} frames")
+        raise ValueError(f"index {index}: {path} holds {len(blocks)} frames")
     b = blocks[index, 1:]
     valid = np.isin(b[:, 2].astype(np.int64), ST_VALID_STATUS) & (b[:, 1] > 0)
     return (b[:, 0] / 1000.0).reshape(8, 8), valid.reshape(8, 8)
@@ -185,7 +185,7 @@ def _shard_zones(path: Path, index: int) -> tuple[dict[str, Any], str, str]:
         attrs = attrs_dict(f)
         n = int(attrs["num_frames"])
         if not 0 <= index < n:
-            raise ValueError(f"--index {index}: {path} holds {n} frames")
+            raise ValueError(f"index {index}: {path} holds {n} frames")
         return read_frame(f, index, keys), attrs["sensor"], attrs["profile_toml"]
 
 
@@ -197,12 +197,12 @@ def load_zones(path: str | Path, profile: Any, *, index: int = 0, rgb_shape: tup
     place a log without pixel positions; `index` picks the frame of a shard or a log."""
     path = Path(path)
     if not path.exists():
-        raise FileNotFoundError(f"--zones {path}: no such file or folder")
+        raise FileNotFoundError(f"zones {path}: no such file or folder")
     rows, cols = profile.rows, profile.cols
 
     def grid(a: np.ndarray, what: str) -> None:
         if a.shape[:2] != (rows, cols):
-            raise ValueError(f"--zones {path}: {what} has {a.shape[0]}x{a.shape[1]} zones, the sensor "
+            raise ValueError(f"zones {path}: {what} has {a.shape[0]}x{a.shape[1]} zones, the sensor "
                              f"{profile.name} has {rows}x{cols}")
 
     if path.is_dir() and (path / "state_ToF.csv").is_file():
@@ -225,10 +225,10 @@ def load_zones(path: str | Path, profile: Any, *, index: int = 0, rgb_shape: tup
                 mask = np.asarray(h["mask"]).reshape(-1).astype(bool)
                 rgb = np.asarray(h["rgb"], np.uint8) if "rgb" in h else None
         except (OSError, KeyError) as exc:
-            raise ValueError(f"--zones {path}: neither a dtofsim shard nor a ZJU-L5 frame "
+            raise ValueError(f"zones {path}: neither a dtofsim shard nor a ZJU-L5 frame "
                              f"(hist_data, fr, mask): {exc}") from None
         if hist.shape[0] != rows * cols:
-            raise ValueError(f"--zones {path}: {hist.shape[0]} zones, the sensor {profile.name} has {rows}x{cols}")
+            raise ValueError(f"zones {path}: {hist.shape[0]} zones, the sensor {profile.name} has {rows}x{cols}")
         valid = mask & np.isfinite(hist[:, 0]) & (hist[:, 0] > 0)
         uv = np.stack([(rects[:, 1] + rects[:, 3]) / 2, (rects[:, 0] + rects[:, 2]) / 2], -1)  # fr = y0, x0, y1, x1
         depth = np.where(valid, hist[:, 0], np.nan)  # ZJU-L5 stores planar depth
@@ -240,7 +240,7 @@ def load_zones(path: str | Path, profile: Any, *, index: int = 0, rgb_shape: tup
             if "zone_depth" in files:  # `dtofsim simulate --out`
                 for key in ("zone_valid", "zone_uv"):
                     if key not in files:
-                        raise ValueError(f"--zones {path}: missing array '{key}' (have {sorted(files)})")
+                        raise ValueError(f"zones {path}: missing array '{key}' (have {sorted(files)})")
                 valid = np.asarray(z["zone_valid"], bool)
                 grid(valid, "zone_valid")
                 depth = np.where(valid, z["zone_depth"], np.nan).astype(np.float32)
@@ -250,10 +250,10 @@ def load_zones(path: str | Path, profile: Any, *, index: int = 0, rgb_shape: tup
                                  f"simulate output {path}")
     if path.suffix == ".csv" and _is_eth_tof(path):
         if (rows, cols) != (8, 8):
-            raise ValueError(f"--zones {path}: an ETH Matrix-ToF log has 8x8 zones, the sensor {profile.name} "
+            raise ValueError(f"zones {path}: an ETH Matrix-ToF log has 8x8 zones, the sensor {profile.name} "
                              f"has {rows}x{cols}")
         if rgb_shape is None:
-            raise ValueError(f"--zones {path}: a zone log carries no image: pass --rgb")
+            raise ValueError(f"zones {path}: a zone log carries no image: pass `rgb_shape`, the (H, W) of its RGB image")
         rng, ok = read_eth_tof_frame(path, index)
         h, w = rgb_shape
         k = default_intrinsics(profile, w, h) if intrinsics is None else np.asarray(intrinsics, np.float64)
@@ -297,10 +297,10 @@ def complete(model: CompletionNet, rgb: np.ndarray, sparse: np.ndarray, mde_inv:
     p = None
     if model.cfg.use_prior:
         if mde_inv is None:
-            raise ValueError(f"the checkpoint's model ({model.cfg.name}) needs an MDE prior: pass --mde-inv FILE.npy, "
-                             "or use a model trained without one (`dtofsim train --prior none`)")
+            raise ValueError(f"the checkpoint's model ({model.cfg.name}) needs an MDE prior: pass `mde_inv`, its (H, W) "
+                             "inverse relative depth, or use a model trained without one (prior='none')")
         if mde_inv.shape != sparse.shape:
-            raise ValueError(f"--mde-inv: shape {mde_inv.shape} does not match the image {sparse.shape}")
+            raise ValueError(f"mde_inv: shape {mde_inv.shape} does not match the image {sparse.shape}")
         p = torch.from_numpy(np.asarray(mde_inv, np.float32))[None, None].to(device)
     return model.eval()(x, s, p)["depth"][0, 0].cpu().numpy()
 
@@ -310,7 +310,7 @@ def write_depth(path: str | Path, depth_m: np.ndarray) -> Path:
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in (".npy", ".png", ".exr"):
-        raise ValueError(f"--out {path}: unknown extension {ext!r} (use .npy, .png or .exr)")
+        raise ValueError(f"path {path}: unknown extension {ext!r} (use .npy, .png or .exr)")
     d = np.nan_to_num(np.asarray(depth_m, np.float32), nan=0.0)
     with atomic_output(path) as tmp_path:
         tmp = str(tmp_path)
@@ -322,7 +322,7 @@ def write_depth(path: str | Path, depth_m: np.ndarray) -> Path:
 
             mm = np.clip(np.round(d * 1000.0), 0, 65535).astype(np.uint16)
             if not cv2.imwrite(tmp, mm):
-                raise OSError(f"--out {path}: cv2 could not write the PNG")
+                raise OSError(f"path {path}: cv2 could not write the PNG")
         else:
             import OpenEXR
 
