@@ -183,3 +183,26 @@ def test_cli_defaults_are_the_library_default():
     for cmd in (detect, eval_):
         opt = next(p for p in cmd.params if p.name == "detect_method")
         assert opt.default == DEFAULT_METHOD and set(opt.type.choices) == set(METHODS)
+
+
+def test_model_evaluation_defaults_to_the_robust_method():
+    import inspect
+
+    from dtofsim.model.evaluate import detect_mask_sparse, evaluate
+
+    assert inspect.signature(evaluate).parameters["detect_method"].default == DEFAULT_METHOD
+    d, r, uv, rng = zone_scene(7)
+    bad = np.zeros(d.size, bool)
+    bad[rng.choice(d.size, 30, replace=False)] = True
+    d[bad] = rng.uniform(0.3, 8.0, bad.sum())
+    h, w = 300, 400  # one point per zone, at integer pixels (detect_mask_sparse reads the map's pixels)
+    xs, ys = (uv[:, 0] * w).astype(int), (uv[:, 1] * h).astype(int)
+    sparse = np.zeros((h, w))
+    sparse[ys, xs] = d
+    inv = np.ones((h, w))
+    inv[ys, xs] = 1.0 / r
+    out, k = detect_mask_sparse(sparse, inv)
+    removed = (sparse > 0) & (out == 0)
+    assert k == removed.sum() and removed[ys[bad], xs[bad]].mean() > 0.8 and k < 1.2 * bad.sum()
+    _, k_paper = detect_mask_sparse(sparse, inv, "depthor++")
+    assert k_paper != k
