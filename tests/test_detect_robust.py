@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -206,3 +207,43 @@ def test_model_evaluation_defaults_to_the_robust_method():
     assert k == removed.sum() and removed[ys[bad], xs[bad]].mean() > 0.8 and k < 1.2 * bad.sum()
     _, k_paper = detect_mask_sparse(sparse, inv, "depthor++")
     assert k_paper != k
+
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+@pytest.mark.shared_data
+@pytest.mark.skipif(not SHARED.is_dir(), reason=f"real samples not found at {SHARED}")
+def test_real_structured_light_depth_clean_and_with_noise():
+    """Real PrimeSense depth (Redwood, 5 frames) as the scene, l515-30x40, the synthetic prior."""
+    import dtofsim
+    from dtofsim import datasets
+    from dtofsim.mde import load, relative_from_inverse, sample_at_uv
+
+    ds = datasets.open("redwood-sample", Path(__file__).resolve().parents[1] / "datasets.toml")
+    prior = load("synthetic")
+    flagged: dict[str, dict] = {"robust": {}, "depthor++": {}}
+    for comps in ((), ("ra",)):
+        tp = fp = fn = tn = 0
+        paper_fp = 0
+        for i in range(len(ds)):
+            f = ds[i]
+            inv = prior.predict(f, np.random.default_rng(np.random.SeedSequence([0, i])))[0]
+            m = dtofsim.simulate(f, "l515-30x40", seed=0, sample_id=i, preset="physical",
+                                 components=set(comps), keep_histogram=False)
+            pts = m.valid & np.isfinite(m.depth) & (m.depth > 0)
+            uv_px = m.uv[pts].astype(np.float64)
+            d, truth = m.depth[pts].astype(np.float64), m.wrong[pts]
+            r = relative_from_inverse(sample_at_uv(inv, uv_px))
+            uv = uv_px / np.array([f.width, f.height])
+            mask = detect_anomalies(d, r, uv, method="robust",
+                                    sigma=np.nan_to_num(m.sigma[pts].astype(np.float64))).mask
+            tp, fp = tp + int((mask & truth).sum()), fp + int((mask & ~truth).sum())
+            fn, tn = fn + int((~mask & truth).sum()), tn + int((~mask & ~truth).sum())
+            paper_fp += int((detect_anomalies(d, r, uv).mask & ~truth).sum())
+        flagged["robust"][comps] = (tp, fp, fn, tn)
+        flagged["depthor++"][comps] = paper_fp
+    tp, fp, fn, tn = flagged["robust"][()]
+    assert fp / (fp + tn) < 0.015 and fp < 0.1 * flagged["depthor++"][()]  # 1.0 % vs 23 % measured
+    tp, fp, fn, tn = flagged["robust"][("ra",)]
+    assert tp / (tp + fn) > 0.9 and tp / (tp + fp) > 0.8
