@@ -279,7 +279,7 @@ def unchecked_copy(src: Path, dst: Path) -> None:
                 g.create_dataset(name, data=data, track_times=False)
 
 
-def read_cost(checked_dir: Path, tmp: Path, n: int, reps: int = 5) -> None:
+def read_cost(checked_dir: Path, tmp: Path, n: int, reps: int = 15) -> None:
     """Issue 14: the content checks on read (Fletcher-32 on every chunk, attrs_sha256 on open)
     against the same shard without them; passes interleaved, best of `reps` each."""
     import h5py
