@@ -20,7 +20,9 @@ KEYS = {"rgb", "depth", "sparse", "zone_depth", "zone_valid", "zone_label", "zon
 @pytest.fixture(scope="module")
 def shard_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("data") / "d"
-    spec = GenerateSpec(sensor="vl53l5cx", source="synthetic", frames=5, seed=2, shard_size=2, resolution=(48, 36))
+    # seed 4: every frame has valid zones under the A0-fitted vl53l5cx (dim synthetic rooms at 2–3 m
+    # can leave none, as a real VL53L5CX would on dark walls)
+    spec = GenerateSpec(sensor="vl53l5cx", source="synthetic", frames=5, seed=4, shard_size=2, resolution=(48, 36))
     run_generate(spec, out, progress=False, command="")
     return out
 
