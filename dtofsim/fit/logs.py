@@ -160,7 +160,8 @@ def estimate_lag_ms(tof_ms: np.ndarray, measured_m: np.ndarray, ref_t_ms: np.nda
 
 
 def read_eth_matrix_tof(folder: str | Path, lag_ms: float | None = None, zones: tuple[int, ...] = (27, 28, 35, 36),
-                        max_offaxis_deg: float = 45.0 / 8.0, fov_deg: float = 45.0) -> ZoneLog:
+                        max_offaxis_deg: float = 45.0 / 8.0, fov_deg: float = 45.0, drone: str = "Drone",
+                        target: str = "Surface") -> ZoneLog:
     """An ETH Matrix-ToF flight folder → records of `zones` (default the centre 2×2) vs the panel.
 
     The reference is the panel's perpendicular distance Surface.x − Drone.x (the drone flies along
@@ -169,7 +170,8 @@ def read_eth_matrix_tof(folder: str | Path, lag_ms: float | None = None, zones: 
     within `max_offaxis_deg` of the sensor axis horizontally and vertically (one zone pitch: the
     panel is centred on the centre 2×2 block; positions only, because the Vicon body frame is
     tilted ≈8° against the sensor at rest), and the floor does not cut the zones' lower edge
-    before the panel (the drone sitting on the ground sees the floor).
+    before the panel (the drone sitting on the ground sees the floor). `drone` and `target` name
+    the Vicon bodies.
     """
     root = Path(folder)
     tof_path, vicon_path = root / "state_ToF.csv", root / "state_Vicon.csv"
@@ -179,11 +181,11 @@ def read_eth_matrix_tof(folder: str | Path, lag_ms: float | None = None, zones: 
         raise LogError(f"{root}: no reference: state_Vicon.csv is missing, so nothing can be fitted")
     t_tof, dist, nb, status = _read_eth_tof(tof_path)
     bodies = _read_vicon(vicon_path)
-    for body in ("Drone", "Surface"):
+    for body in (drone, target):
         if body not in bodies or bodies[body][0].size < 2:
             raise LogError(f"{vicon_path}: no reference: no '{body}' rows (bodies: {', '.join(sorted(bodies)) or 'none'})")
-    t_d, p_d = bodies["Drone"]
-    t_s, p_s = bodies["Surface"]
+    t_d, p_d = bodies[drone]
+    t_s, p_s = bodies[target]
     surf = np.stack([np.interp(t_d, t_s, p_s[:, i]) for i in range(3)], axis=1)
     ref = surf[:, 0] - p_d[:, 0]
     overlap = min(t_tof.max(), t_d.max()) - max(t_tof.min(), t_d.min())
@@ -339,7 +341,7 @@ def read_log(paths: list[str | Path], fmt: str | None, rows: int, cols: int) -> 
         elif first.suffix in (".csv", ".npz"):
             fmt = "csv"
         else:
-            raise LogError(f"{first}: cannot tell the capture format; give --format ({', '.join(FORMATS)})")
+            raise LogError(f"{first}: cannot tell the capture format; give `fmt` ({', '.join(FORMATS)})")
     if fmt not in FORMATS:
         raise LogError(f"{first}: unknown capture format {fmt!r}; known: {', '.join(FORMATS)}")
     for p in paths:
