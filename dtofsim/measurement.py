@@ -2,7 +2,8 @@
 
 Zone arrays are (rows, cols) in the sensor's row-major zone order. `depth` is planar depth of the
 primary return expressed in the RGB camera (what completion consumes); `range` is the sensor's
-own radial distance (what the device reports); `uv` is where the return projects in the RGB image.
+own distance (what the device reports: radial, or perpendicular per `range.reports`); `uv` is
+where the return projects in the RGB image.
 """
 
 from __future__ import annotations
@@ -42,7 +43,8 @@ class Measurement:
 
     Attributes:
         depth: (R, C) float32 planar depth in the RGB camera, metres, NaN where no return.
-        range: (R, C) float32 radial distance from the sensor, metres, NaN where no return.
+        range: (R, C) float32 distance the sensor reports, metres, NaN where no return: radial, or
+            perpendicular to the sensor where the profile's `range.reports` says so (physics presets).
         valid: (R, C) bool, a return is reported.
         label: (R, C) uint8 codes of `dtofsim.LABELS`; 0 = accurate.
         uv: (R, C, 2) float32 pixel (x, y) in the RGB image of each zone's point.
