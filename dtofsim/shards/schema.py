@@ -7,7 +7,8 @@ hdf5plugin` for the Blosc filter) reads everything; docs/SHARDS.md is the user-f
 
 Shape symbols: N frames, H×W RGB pixels, R×C zones, B histogram bins, K further targets.
 Depth is *planar* (z along the optical axis) in metres in the RGB camera frame; `zone_range`
-is the sensor's own radial distance in metres.
+is the sensor's own distance in metres: radial, or perpendicular where the profile's
+`range.reports` says so.
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ DATASETS: dict[str, DatasetSpec] = {
         DatasetSpec("depth", ("H", "W"), "float32", True, "ground-truth planar depth, m; 0 = unknown"),
         DatasetSpec("intrinsics", (3, 3), "float64", True, "pinhole K of the RGB camera, pixels"),
         DatasetSpec("zone_depth", ("R", "C"), "float32", True, "planar depth of each zone's return in the RGB camera, m; NaN = none"),
-        DatasetSpec("zone_range", ("R", "C"), "float32", True, "radial distance reported by the sensor, m; NaN = none"),
+        DatasetSpec("zone_range", ("R", "C"), "float32", True, "distance reported by the sensor (radial, or perpendicular per range.reports), m; NaN = none"),
         DatasetSpec("zone_valid", ("R", "C"), "bool", True, "a return is reported"),
         DatasetSpec("zone_label", ("R", "C"), "uint8", True, "outcome codes of dtofsim.LABELS (0 accurate, 1-5 missing, 16-21 wrong)"),
         DatasetSpec("zone_uv", ("R", "C", 2), "float32", True, "pixel (x, y) in the RGB image of each zone's point"),
