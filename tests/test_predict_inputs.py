@@ -146,8 +146,8 @@ def test_zju_l5_frame(tmp_path) -> None:
         f["hist_data"], f["fr"], f["mask"] = hist, fr, mask
     z = load_zones(tmp_path / "f.h5", profile)
     assert z.rgb.shape == (480, 640, 3) and z.valid.sum() == 63 and not z.valid.reshape(-1)[5]
-    np.testing.assert_allclose(z.uv[0, 0], (40, 30))
-    np.testing.assert_allclose(z.uv[7, 7], (600, 450))
+    np.testing.assert_allclose(z.uv[0, 0], (39.5, 29.5))  # half-open slices, as the zju-l5 adapter reads fr
+    np.testing.assert_allclose(z.uv[7, 7], (599.5, 449.5))
     np.testing.assert_allclose(z.depth.reshape(-1)[6:], hist[6:, 0], rtol=1e-6)
 
 

@@ -230,7 +230,9 @@ def load_zones(path: str | Path, profile: Any, *, index: int = 0, rgb_shape: tup
         if hist.shape[0] != rows * cols:
             raise ValueError(f"zones {path}: {hist.shape[0]} zones, the sensor {profile.name} has {rows}x{cols}")
         valid = mask & np.isfinite(hist[:, 0]) & (hist[:, 0] > 0)
-        uv = np.stack([(rects[:, 1] + rects[:, 3]) / 2, (rects[:, 0] + rects[:, 2]) / 2], -1)  # fr = y0, x0, y1, x1
+        # fr = [y0, x0, y1, x1], half-open pixel slices: the centre in pixel-centre coordinates, as the
+        # zju-l5 dataset adapter reads it
+        uv = np.stack([(rects[:, 1] + rects[:, 3]) / 2, (rects[:, 0] + rects[:, 2]) / 2], -1) - 0.5
         depth = np.where(valid, hist[:, 0], np.nan)  # ZJU-L5 stores planar depth
         return ZoneInput(depth.astype(np.float32).reshape(rows, cols), valid.reshape(rows, cols),
                          uv.astype(np.float32).reshape(rows, cols, 2), rgb, None, f"ZJU-L5 frame {path}")
