@@ -4,6 +4,8 @@
 `dtofsim.sensors` (setuptools `package-dir`), which mypy cannot follow from the source tree. This
 lays the package out as it installs — a temporary folder of symlinks — and runs mypy on it with
 the settings in pyproject.toml; paths in the report are given relative to the repository.
+Every run starts without a cache: the layout's path changes from run to run, and an incremental
+run over a stale cache reported false errors (`Module "dtofsim" has no attribute "renderers"`).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ def main() -> int:
         for sub, folder in MAPPED.items():
             os.symlink(ROOT / folder, pkg / sub)
         cmd = [sys.executable, "-m", "mypy", "--config-file", str(ROOT / "pyproject.toml"),
-               "--cache-dir", str(ROOT / ".mypy_cache"), str(pkg)]
+               "--cache-dir", str(Path(tmp) / ".mypy_cache"), str(pkg)]
         run = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
         out = (run.stdout + run.stderr).replace(str(pkg) + os.sep, "dtofsim/")
         for sub, folder in MAPPED.items():

@@ -9,6 +9,11 @@ from pathlib import Path
 
 import click
 
+from .options import library_error
+
+FLAGS = {"detect": "--detect", "prior_mode": "--prior"}
+"""The library's parameter names (in its error messages) → this command's options."""
+
 
 @click.command("eval")
 @click.option("--checkpoint", "checkpoint", required=True, type=click.Path(exists=True, dir_okay=False),
@@ -44,7 +49,7 @@ def eval_(checkpoint, shards, detect, detect_method, prior, no_baselines, max_it
                            baselines=not no_baselines, seed=seed,
                            batch_size=batch_size, max_items=max_items, device=device, precision=precision)
     except (ValueError, FileNotFoundError, KeyError, RuntimeError) as exc:
-        raise click.ClickException(str(exc)) from exc
+        raise library_error(exc, FLAGS) from exc
     click.echo(format_table(results))
     if json_out:
         path = Path(json_out)

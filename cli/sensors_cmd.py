@@ -9,6 +9,8 @@ import click
 
 from dtofsim.profile import ProfileError, field_table, list_profiles, load_profile
 
+from .options import library_error
+
 
 def _table(rows: Sequence[tuple[str, ...]], header: tuple[str, ...]) -> str:
     widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
@@ -101,7 +103,7 @@ def fit(captures: tuple[str, ...], base_name: str, out_path: str, fmt: str | Non
         res = fit_profile(log, base, target_reflectance=target_reflectance, min_frames=min_frames,
                           fit_zone_offsets=zone_offsets)
     except LogError as exc:
-        raise click.ClickException(str(exc)) from None
+        raise library_error(exc, {"fmt": "--format"}) from None
     atomic_write_text(out_path, res.toml_text)
     lag = f"; clock lag {res.lag_ms:.0f} ms" if res.lag_ms is not None else ""
     click.echo(f"read {log.source}: {log.note}{lag}")

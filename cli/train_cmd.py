@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from .options import library_error
+
 
 @click.command("train")
 @click.option("--shards", "shards", required=True, type=click.Path(exists=True), help="Folder of training shards.")
@@ -43,7 +45,7 @@ def train(shards, val, config, steps, batch_size, max_lr, prior, seed, val_every
         trainer = Trainer(cfg, train_set, val_set, out, resume=resume)
         result = trainer.run()
     except (ValueError, FileNotFoundError, KeyError, RuntimeError) as exc:
-        raise click.ClickException(str(exc)) from exc
+        raise library_error(exc, {"resume": "--resume"}) from exc
     v = result["val"]
     msg = f"done: {result['step']} steps, run folder {out}"
     if v:

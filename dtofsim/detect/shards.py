@@ -101,7 +101,8 @@ def detect_directory(directory: str | Path, prior: MDEPrior | None = None, seed:
         with h5py.File(path, "r") as f:
             if prior is None:
                 if "mde_inv" not in f:
-                    raise ValueError(f"{path}: no 'mde_inv' dataset; pass a prior (e.g. --prior synthetic)")
+                    raise ValueError(f"{path}: no 'mde_inv' dataset; pass `prior`, an MDE prior to compute one "
+                                     "(e.g. synthetic)")
                 inv = f["mde_inv"][:]
             else:
                 inv = predict_shard(f, prior, seed, offset)

@@ -144,10 +144,12 @@ def evaluate(model: CompletionNet | None, dataset: Dataset, prior_mode: str = "s
         else:
             prior_np = None if prior is None else prior[:, 0].numpy()
         if detect and prior_np is None:
-            raise ValueError("evaluate --detect: the anomaly detector needs the MDE prior; use --prior shard|synthetic")
+            raise ValueError("detect=True: the anomaly detector needs the MDE prior; use prior_mode='shard' or "
+                             "prior_mode='synthetic'")
         model_prior = prior.to(device) if (model is not None and model.cfg.use_prior and prior is not None) else None
         if model is not None and model.cfg.use_prior and model_prior is None:
-            raise ValueError(f"evaluate: the checkpoint's model ({model.cfg.name}) uses a prior; pass --prior shard|synthetic")
+            raise ValueError(f"evaluate: the checkpoint's model ({model.cfg.name}) uses a prior; pass prior_mode='shard' "
+                             "or prior_mode='synthetic'")
         if model is not None:
             pred = run(batch["rgb"].float(), sparse_t, model_prior)
             rows.setdefault("model", []).extend(M.compute_image(pred[i], gt[i], sparse[i]) for i in range(len(gt)))

@@ -233,12 +233,12 @@ class Trainer:
     def _resume(self) -> None:
         path = self.out / "last.pt"
         if not path.is_file():
-            raise FileNotFoundError(f"--resume: {path} does not exist (nothing to resume)")
+            raise FileNotFoundError(f"resume=True: {path} does not exist (nothing to resume)")
         state = load_checkpoint(path)
         saved = state.get("train_config", {})
         for key in ("model", "steps", "batch_size", "seed", "prior", "max_lr"):
             if key in saved and saved[key] != getattr(self.cfg, key):
-                raise ValueError(f"--resume {path}: train setting {key}={saved[key]!r} in the checkpoint, "
+                raise ValueError(f"resume=True: {path}: train setting {key}={saved[key]!r} in the checkpoint, "
                                  f"{getattr(self.cfg, key)!r} now; resume with the same settings")
         self.model.load_state_dict(state["model"])
         self.opt.load_state_dict(state["optimizer"])
