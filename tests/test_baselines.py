@@ -444,3 +444,29 @@ def test_depthor_window_drop_needs_dark_diffuse():
     assert shares["dark"] == pytest.approx(0.95, abs=0.03)
     assert shares["stand-in"] == pytest.approx(0.95, abs=0.03)  # glass: the renderer's 0.04 is no diffuse lobe
     assert shares["textured"] < 0.01  # a window with a diffuse texture is kept
+
+
+def test_depthor_preprocessing_in_online_resimulation(tmp_path, monkeypatch):
+    """ShardDataset(resimulate=True, preset="depthor") trains against the pre-processed depth too."""
+    import dataclasses
+
+    import dtofsim.data
+    from dtofsim.data import ShardDataset
+    from dtofsim.generate.job import GenerateSpec, run_generate
+    from dtofsim.shards.reader import to_frame
+    from dtofsim.sim.baselines.depthor import hypersim_preprocess
+
+    spec = GenerateSpec(sensor="phone-40x30", source="synthetic", frames=2, seed=0, shard_size=2,
+                        resolution=(64, 48), preset="ideal", keep_histogram=False)
+    run_generate(spec, tmp_path, progress=False)
+    # the stored rooms read five times as deep: most pixels beyond 6 m, so DEPTHOR halves them
+    monkeypatch.setattr(dtofsim.data, "to_frame", lambda rec: dataclasses.replace(
+        to_frame(rec), depth=(rec["depth"] * 5.0).astype(np.float32)))
+    plain = ShardDataset(tmp_path)[1]["depth"][0].numpy()
+    far = (plain * 5.0).astype(np.float32)
+    want, halved = hypersim_preprocess(far)
+    assert halved
+    got = ShardDataset(tmp_path, resimulate=True, preset="depthor")[1]["depth"][0].numpy()
+    np.testing.assert_array_equal(got, want)
+    other = ShardDataset(tmp_path, resimulate=True, preset="depthor++")[1]["depth"][0].numpy()
+    np.testing.assert_array_equal(other, far)  # presets without pre-processing keep the frame's depth
