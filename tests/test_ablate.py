@@ -316,7 +316,7 @@ def test_recorded_real_sensor_test_set(tmp_path: Path) -> None:
     assert tuple(item["rgb"].shape) == (3, 48, 64)
     np.testing.assert_allclose(item["zone_depth"][0, 1].item(), hist[1, 0], rtol=1e-6)
     assert not bool(item["zone_valid"][0, 0])
-    cx = (fr[19, 1] + fr[19, 3]) / 2
+    cx = (fr[19, 1] + fr[19, 3]) / 2 - 0.5  # half-open pixel slice [x0, x1) → pixel-centre coordinate
     assert item["zone_uv"][2, 3, 0].item() == pytest.approx((cx + 0.5) * 0.1 - 0.5, abs=1e-4)
     md = (tmp_path / "out" / "results.md").read_text()
     assert "test: recorded real-sensor zones on zju 48×64, all frames" in md and "WARNING: variant" not in md
