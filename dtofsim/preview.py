@@ -100,7 +100,8 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
     fig = plt.figure(figsize=(3 * col_in + 1.2, img_in + 4.6 + (0.4 if title else 0.0)), layout="constrained")
     gs = fig.add_gridspec(2, 3, height_ratios=[img_in + 0.5, 4.6])
     ax_rgb, ax_gt, ax_sparse = (fig.add_subplot(gs[0, i]) for i in range(3))
-    left = gs[1, 0].subgridspec(2, 1, height_ratios=[3.0, 1.6])
+    n_present = len(np.unique(m.label))
+    left = gs[1, 0].subgridspec(2, 1, height_ratios=[3.0, 0.2 + 0.19 * n_present])  # legend: one line a label
     ax_lab, ax_leg = fig.add_subplot(left[0]), fig.add_subplot(left[1])
     ax_hist, ax_txt = fig.add_subplot(gs[1, 1]), fig.add_subplot(gs[1, 2])
 
@@ -150,18 +151,17 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     present = [c for c in codes if (m.label == c).any()]
-    handles = [Patch(color=colours[c], label=_wrap(f"{c}: {LABELS[c]} ({int((m.label == c).sum())})", 58))
-               for c in present]
+    handles = [Patch(color=colours[c], label=f"{c}: {LABELS[c]} ({int((m.label == c).sum())})") for c in present]
     ax_leg.axis("off")
-    ax_leg.legend(handles=handles, loc="upper center", fontsize=7, frameon=False, borderaxespad=0.0,
-                  ncol=2 if len(handles) > 5 else 1, handlelength=1.2, columnspacing=0.8)
+    ax_leg.legend(handles=handles, loc="upper left", fontsize=7, frameon=False, borderaxespad=0.0,
+                  handlelength=1.2, labelspacing=0.3)
 
     label_text = LABELS.get(int(m.label[zone]), "?")
     if m.histogram is not None:
         plot_histogram(ax_hist, m.histogram[zone], float(m.range[zone]), bin_width_m)
     else:
         ax_hist.text(0.5, 0.5, "no histogram stored", ha="center", va="center", transform=ax_hist.transAxes)
-    ax_hist.set_title(_wrap(f"zone ({zone[0]}, {zone[1]}) histogram: {int(m.label[zone])} {label_text}", 48),
+    ax_hist.set_title(_wrap(f"zone ({zone[0]}, {zone[1]}) histogram: {int(m.label[zone])} {label_text}", 64),
                       fontsize=9)
 
     ax = ax_txt
