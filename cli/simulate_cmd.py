@@ -71,5 +71,5 @@ def simulate(sensor: str, source: str, index: int, seed: int, preset: str, compo
     if preview:
         from dtofsim.preview import preview_panel
 
-        preview_panel(frame, m, preview, bin_width_m=profile.histogram.bin_m)  # metres, as shard previews
+        preview_panel(frame, m, preview, bin_width_m=profile.histogram.bin_m, profile=profile)  # as shard previews
         click.echo(f"wrote {preview}")

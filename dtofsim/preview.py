@@ -8,6 +8,7 @@ histogram; a short text summary. Works on a (Frame, Measurement) pair or a shard
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -59,14 +60,17 @@ def default_zone(m: Measurement) -> tuple[int, int]:
 
 
 def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, zone: tuple[int, int] | None = None,
-                  title: str | None = None, bin_width_m: float | None = None) -> Path:
+                  title: str | None = None, bin_width_m: float | None = None, profile: Any = None) -> Path:
     """Write a six-panel PNG of one frame and its measurement; returns the path.
 
     `zone` = (row, col) of the histogram to plot (default `default_zone`). `bin_width_m` (the
     profile's `histogram.bin_m`) puts the histogram on a range axis in metres, bin b centred at
     (b + ½)·bin_m as the simulator bins it, with bin numbers on a secondary axis; `simulate
     --preview` and shard previews both pass it. The figure is sized from the image's aspect
-    ratio, so panels fill it at any zone grid.
+    ratio, so panels fill it at any zone grid. `profile` (the measurement's `SensorProfile`)
+    supplies the bin width when `bin_width_m` is not given and, for a device that reports
+    perpendicular distance, puts the reported value on the histogram's radial axis (÷ cos of the
+    zone's centre-ray angle).
     """
     import matplotlib
 
@@ -158,7 +162,15 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
 
     label_text = LABELS.get(int(m.label[zone]), "?")
     if m.histogram is not None:
-        plot_histogram(ax_hist, m.histogram[zone], float(m.range[zone]), bin_width_m)
+        if bin_width_m is None and profile is not None:
+            bin_width_m = float(profile.histogram.bin_m)
+        along = None
+        if profile is not None and profile.range.reports == "perpendicular":
+            from .sim.geometry import zone_rays
+
+            cos = float(zone_rays(profile, samples=1).centre.reshape(rows, cols, 3)[zone][2])
+            along = float(m.range[zone]) / cos
+        plot_histogram(ax_hist, m.histogram[zone], float(m.range[zone]), bin_width_m, along_ray_m=along)
     else:
         ax_hist.text(0.5, 0.5, "no histogram stored", ha="center", va="center", transform=ax_hist.transAxes)
     ax_hist.set_title(_wrap(f"zone ({zone[0]}, {zone[1]}) histogram: {int(m.label[zone])} {label_text}", 64),
@@ -187,18 +199,24 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
     return out
 
 
-def plot_histogram(ax, hist: np.ndarray, range_m: float, bin_width_m: float | None) -> None:
-    """One zone's histogram on `ax`: against range in metres (bin b centred at (b + ½)·bin_m, as
-    `sim.histogram.splat_returns` bins it) with bin numbers on a secondary top axis, and the
-    reported range as a dashed line; against bin numbers only when no bin width is known."""
+def plot_histogram(ax, hist: np.ndarray, range_m: float, bin_width_m: float | None, *,
+                   along_ray_m: float | None = None) -> None:
+    """One zone's histogram on `ax`: against radial distance in metres (bin b centred at
+    (b + ½)·bin_m, as `sim.histogram.splat_returns` bins it) with bin numbers on a secondary top
+    axis, and the reported range as a dashed line (at `along_ray_m` when the device reports
+    perpendicular distance, so the line meets the peak); against bin numbers only when no bin
+    width is known."""
     hist = np.asarray(hist, np.float64)
     if bin_width_m:
         bm = float(bin_width_m)
         ax.step((np.arange(hist.size) + 0.5) * bm, hist, where="mid", color="C0")
         if np.isfinite(range_m):
-            ax.axvline(range_m, color="C3", ls="--", label=f"reported {range_m:.3f} m")
+            at = range_m if along_ray_m is None else along_ray_m
+            label = f"reported {range_m:.3f} m" + ("" if along_ray_m is None else
+                                                    f" (perpendicular; {along_ray_m:.3f} m along the ray)")
+            ax.axvline(at, color="C3", ls="--", label=label)
             ax.legend(fontsize=8, loc="upper right")
-        ax.set_xlabel("range (m)")
+        ax.set_xlabel("radial distance (m)")
         sec = ax.secondary_xaxis("top", functions=(lambda r: r / bm - 0.5, lambda b: (b + 0.5) * bm))
         sec.set_xlabel("bin", fontsize=8)
         sec.tick_params(labelsize=8)
@@ -229,20 +247,22 @@ def preview_index(directory: str | Path, index: int, out_path: str | Path, zone:
     ds = ShardDataset(directory)
     try:
         rec = ds.record(index)
-        bin_m = _bin_width_m(ds.attrs.get("profile_toml", ""))
+        prof = _stored_profile(ds.attrs.get("profile_toml", ""))
     finally:
         ds.close()
     title = f"{Path(directory).name} frame {rec['frame_index']} ({ds.attrs['sensor']}, preset {ds.attrs['preset']})"
-    return preview_panel(to_frame(rec), to_measurement(rec), out_path, zone=zone, title=title, bin_width_m=bin_m)
+    bin_m = None if prof is None else float(prof.histogram.bin_m)
+    return preview_panel(to_frame(rec), to_measurement(rec), out_path, zone=zone, title=title, bin_width_m=bin_m,
+                         profile=prof)
 
 
-def _bin_width_m(toml_text: str) -> float | None:
-    """The histogram bin width in metres from a stored profile, when it parses."""
+def _stored_profile(toml_text: str) -> Any:
+    """The profile stored with a shard, when it parses (None: the histogram falls back to bins)."""
     if not toml_text:
         return None
     try:
         from .profile import profile_from_toml_text
 
-        return float(profile_from_toml_text(toml_text).histogram.bin_m)
-    except Exception:  # an older or foreign profile: fall back to bin numbers
+        return profile_from_toml_text(toml_text)
+    except Exception:  # an older or foreign profile
         return None

@@ -74,7 +74,11 @@ def test_histogram_axis_is_range_in_metres_with_bins_on_top():
         plot_histogram(ax, np.arange(10.0), 0.8, bin_width_m=0.1)
         x = ax.lines[0].get_xdata()
         np.testing.assert_allclose(x, (np.arange(10) + 0.5) * 0.1)
-        assert ax.get_xlabel() == "range (m)" and ax.lines[1].get_xdata()[0] == pytest.approx(0.8)
+        assert ax.get_xlabel() == "radial distance (m)" and ax.lines[1].get_xdata()[0] == pytest.approx(0.8)
+        fig.clf()
+        ax = fig.add_subplot()  # a perpendicular-reporting device: the line sits at the radial distance
+        plot_histogram(ax, np.arange(10.0), 0.8, bin_width_m=0.1, along_ray_m=0.85)
+        assert ax.lines[1].get_xdata()[0] == pytest.approx(0.85) and "perpendicular" in ax.lines[1].get_label()
         assert [c.get_xlabel() for c in ax.child_axes] == ["bin"]
         fig.clf()
         ax = fig.add_subplot()
@@ -90,9 +94,10 @@ def test_simulate_preview_and_shard_preview_share_the_metre_axis(tmp_path, monke
     seen: list = []
     real = pv.preview_panel
 
-    def spy(frame, m, out, zone=None, title=None, bin_width_m=None):
+    def spy(frame, m, out, zone=None, title=None, bin_width_m=None, profile=None):
         seen.append(bin_width_m)
-        return real(frame, m, out, zone=zone, title=title, bin_width_m=bin_width_m)
+        assert profile is not None and profile.name == "tmf8829-16x16"
+        return real(frame, m, out, zone=zone, title=title, bin_width_m=bin_width_m, profile=profile)
 
     monkeypatch.setattr(pv, "preview_panel", spy)
     runner = CliRunner()
