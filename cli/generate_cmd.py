@@ -8,9 +8,14 @@ from typing import Any
 
 import click
 
-from .options import parse_components, parse_resolution
+from .options import flag_message, library_error, parse_components, parse_resolution
 
 VIEW_MODES = ("fixed", "jitter", "random")
+
+FLAGS = {name: "--" + name.replace("_", "-") for name in (
+    "source", "frames", "seed", "shard_size", "resolution", "spp", "physics", "transient_spp", "views", "units_to_m",
+    "engine", "workers", "resume")} | {"out_dir": "--out"}
+"""The library's parameter names (GenerateSpec, run_generate, in its error messages) → this command's options."""
 
 
 def _merge_config(ctx: click.Context, path: str) -> dict[str, Any]:
@@ -25,7 +30,7 @@ def _merge_config(ctx: click.Context, path: str) -> dict[str, Any]:
     try:
         data = load_job_file(path, set(key_of.values()))
     except (ValueError, FileNotFoundError) as exc:
-        raise click.UsageError(str(exc)) from exc
+        raise click.UsageError(flag_message(exc, {"path": "--config"})) from exc
     values = dict(ctx.params)
     for name, param in params.items():
         key = key_of[name]
@@ -137,5 +142,5 @@ def generate(config, sensor, source, frames, seed, out_dir, resolution, shard_si
         man = run_generate(spec, out_dir, workers=workers, engine=engine, address=address, resume=resume,
                            command=command, progress=not quiet, resolved_job=job)
     except (ValueError, OSError, ResumeError, NotImplementedError) as exc:  # OSError: disk full, unwritable --out
-        raise click.ClickException(str(exc)) from exc
+        raise library_error(exc, FLAGS) from exc
     click.echo(summary(man))

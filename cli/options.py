@@ -23,7 +23,8 @@ def flag_message(exc: BaseException, flags: Mapping[str, str]) -> str:
         n = re.escape(name)
         text = re.sub(rf"^{n}(?=[\s:])", flag, text)
         text = re.sub(rf"(?<![\w-]){n}=True\b", flag, text)
-        text = re.sub(rf"(?<![\w-]){n}=(['\"]?)([^'\"\s,;)]+)\1", rf"{flag} \2", text)
+        text = re.sub(rf"(?<![\w-]){n}=(?:'([^']*)'|\"([^\"]*)\"|([^\s,;)]+))",
+                      lambda m, flag=flag: f"{flag} {next(g for g in m.groups() if g is not None)}", text)
         text = text.replace(f"`{name}`", flag)
     return text
 

@@ -391,9 +391,9 @@ def test_ground_truth_physics_keeps_job_ids() -> None:
     assert "physics" not in gt.job(prof)  # shard folders made before the option are reused
     tr = GenerateSpec(sensor="vl53l5cx", source="procedural", frames=2, seed=0, physics="transient")
     assert tr.job(prof)["physics"] == "transient"
-    with pytest.raises(ValueError, match="--physics transient.*synthetic"):
+    with pytest.raises(ValueError, match="physics='transient'.*synthetic"):
         GenerateSpec(sensor="vl53l5cx", source="synthetic", frames=2, seed=0, physics="transient")
-    with pytest.raises(ValueError, match="--physics"):
+    with pytest.raises(ValueError, match="physics: expected one of"):
         GenerateSpec(sensor="vl53l5cx", source="procedural", frames=2, seed=0, physics="photons")
 
 

@@ -152,7 +152,7 @@ def test_resume_redoes_damaged_unlisted_and_temp_files(tmp_path):
 def test_refusals_name_the_problem(tmp_path):
     spec = GenerateSpec(frames=2, shard_size=2, **SPEC)
     run_generate(spec, tmp_path / "d", progress=False, command="")
-    with pytest.raises(ResumeError, match="--resume"):
+    with pytest.raises(ResumeError, match="resume=True"):
         run_generate(spec, tmp_path / "d", progress=False, command="")
     other = GenerateSpec(frames=2, shard_size=2, **{**SPEC, "seed": 99})
     with pytest.raises(ResumeError, match="seed: 11 there, 99 now"):
@@ -161,9 +161,9 @@ def test_refusals_name_the_problem(tmp_path):
     (tmp_path / "e" / "shard-00000.h5").write_bytes(b"x")
     with pytest.raises(ResumeError, match="no manifest.json"):
         run_generate(spec, tmp_path / "e", progress=False, command="")
-    with pytest.raises(ValueError, match="--frames"):
+    with pytest.raises(ValueError, match="^frames: expected a positive integer"):
         GenerateSpec(frames=0, **SPEC)
-    with pytest.raises(ValueError, match="--seed"):
+    with pytest.raises(ValueError, match="^seed: expected an integer"):
         GenerateSpec(frames=1, **{**SPEC, "seed": -1})
     with pytest.raises(ValueError, match="compression"):
         GenerateSpec(frames=1, compression="zip", **SPEC)
@@ -254,7 +254,7 @@ def test_resize_frame_keeps_the_pinhole_consistent():
 def test_source_errors():
     with pytest.raises(FileNotFoundError, match="nowhere.xml"):
         open_source("scene:/nowhere.xml", root_seed=0)
-    with pytest.raises(ValueError, match="--source"):
+    with pytest.raises(ValueError, match="source: empty"):
         open_source("", root_seed=0)
 
 

@@ -156,7 +156,7 @@ def test_the_job_estimate_refuses_what_cannot_fit(tmp_path, monkeypatch):
     with pytest.raises(ResourceError, match=r"no space left on .* while writing .*needed for 100,000,000,000 frames"):
         run_generate(GenerateSpec(frames=10**11, shard_size=10**6, **SPEC), out, progress=False, command="c")
     assert not out.exists()
-    with pytest.raises(ValueError, match=r"--frames 100000000000 .* shards"):
+    with pytest.raises(ValueError, match=r"frames 100000000000 .* shards"):
         GenerateSpec(frames=10**11, **SPEC)  # more shards than a directory holds: refused at once
 
 
@@ -196,7 +196,7 @@ def test_real_small_tmpfs_two_workers_then_resume(tmp_path):
 
 def test_memory_estimate_refuses_huge_frames_and_zone_grids(tmp_path, monkeypatch):
     out = tmp_path / "o"
-    with pytest.raises(ResourceError, match=r"--resolution 100000x100000 .* needs about .* of memory is available"):
+    with pytest.raises(ResourceError, match=r"resolution 100000x100000 .* needs about .* of memory is available"):
         run_generate(GenerateSpec(frames=1, sensor="vl53l5cx", source="synthetic", seed=0, resolution=(100000, 100000)),
                      out, progress=False, command="c")
     assert not out.exists()
@@ -255,7 +255,7 @@ def test_binary_or_utf16_profile_names_the_file(tmp_path, content):
 def test_unwritable_out_says_what_could_not_be_written(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
-    with pytest.raises(OutputError, match=r"--out .*file/o: cannot create the directory"):
+    with pytest.raises(OutputError, match=r"out_dir .*file/o: cannot create the directory"):
         run_generate(GenerateSpec(frames=1, **SPEC), blocker / "o", progress=False, command="c")
     ro = tmp_path / "ro"
     if _mount_tmpfs(ro, "1m", "ro"):

@@ -118,7 +118,7 @@ def test_units_to_m_scales_a_scene_and_random_views_follow(tmp_path: Path) -> No
     (f0, s0), (f1, s1) = src.frame(0), src.frame(1)
     assert s0 != s1 and not np.array_equal(f0.depth, f1.depth)  # a new view per frame
     assert 0.05 < np.median(f0.depth[f0.depth > 0]) < 7.0
-    with pytest.raises(ValueError, match="--views applies to scene:PATH sources only"):
+    with pytest.raises(ValueError, match="views applies to scene:PATH sources only"):
         open_source("synthetic", root_seed=0, views="random")
 
 

@@ -82,28 +82,28 @@ class GenerateSpec:
         for name in ("frames", "shard_size"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"--{name.replace('_', '-')}: expected a positive integer, got {value!r}")
+                raise ValueError(f"{name}: expected a positive integer, got {value!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < SEED_LIMIT:
-            raise ValueError(f"--seed: expected an integer with 0 ≤ seed < 2^63, got {self.seed!r}")
+            raise ValueError(f"seed: expected an integer with 0 ≤ seed < 2^63, got {self.seed!r}")
         if self.num_shards > MAX_SHARDS:
-            raise ValueError(f"--frames {self.frames} with --shard-size {self.shard_size} makes {self.num_shards:,} "
-                             f"shards; at most {MAX_SHARDS:,} fit one directory (raise --shard-size)")
+            raise ValueError(f"frames {self.frames} with shard_size={self.shard_size} makes {self.num_shards:,} "
+                             f"shards; at most {MAX_SHARDS:,} fit one directory (raise `shard_size`)")
         if self.resolution is not None and (len(self.resolution) != 2 or min(self.resolution) < 1):
-            raise ValueError(f"--resolution: expected WxH with positive sizes, got {self.resolution!r}")
+            raise ValueError(f"resolution: expected WxH with positive sizes, got {self.resolution!r}")
         if self.spp is not None and (isinstance(self.spp, bool) or not isinstance(self.spp, int) or self.spp < 1):
-            raise ValueError(f"--spp: expected a positive integer, got {self.spp!r}")
+            raise ValueError(f"spp: expected a positive integer, got {self.spp!r}")
         compression_kwargs(self.compression)  # raises on an unknown name
         if self.physics not in PHYSICS:
-            raise ValueError(f"--physics: expected one of {', '.join(PHYSICS)}, got {self.physics!r}")
+            raise ValueError(f"physics: expected one of {', '.join(PHYSICS)}, got {self.physics!r}")
         if self.physics == "transient" and not (self.source == "procedural" or self.source.startswith("scene:")):
-            raise ValueError(f"--physics transient: renders the scene, so --source must be procedural or "
+            raise ValueError(f"physics='transient': renders the scene, so `source` must be procedural or "
                              f"scene:PATH, got {self.source!r}")
         if isinstance(self.transient_spp, bool) or not isinstance(self.transient_spp, int) or self.transient_spp < 1:
-            raise ValueError(f"--transient-spp: expected a positive integer, got {self.transient_spp!r}")
+            raise ValueError(f"transient_spp: expected a positive integer, got {self.transient_spp!r}")
         if self.views not in ("fixed", "jitter", "random"):
-            raise ValueError(f"--views: expected fixed, jitter or random, got {self.views!r}")
+            raise ValueError(f"views: expected fixed, jitter or random, got {self.views!r}")
         if isinstance(self.units_to_m, bool) or not isinstance(self.units_to_m, (int, float)) or not self.units_to_m > 0:
-            raise ValueError(f"--units-to-m: expected a positive number of metres per scene unit, got {self.units_to_m!r}")
+            raise ValueError(f"units_to_m: expected a positive number of metres per scene unit, got {self.units_to_m!r}")
 
     @property
     def num_shards(self) -> int:
@@ -335,14 +335,14 @@ def _prepare(spec: GenerateSpec, out: Path, resume: bool, command: str) -> tuple
     existing = sorted(p.name for p in out.glob("shard-*.h5"))
     if (out / MANIFEST_NAME).exists():
         if not resume:
-            raise ResumeError(f"{out}: already holds a dtofsim job ({MANIFEST_NAME}); pass --resume to finish it, or choose another --out")
+            raise ResumeError(f"{out}: already holds a dtofsim job ({MANIFEST_NAME}); pass resume=True to finish it, or choose another `out_dir`")
         man = Manifest.load(out)
         if man.job_id != job_id(job):
             diff = sorted(k for k in set(job) | set(man.job) if job.get(k) != man.job.get(k))
             detail = ", ".join(f"{k}: {man.job.get(k)!r} there, {job.get(k)!r} now" for k in diff)
             raise ResumeError(f"{out}/{MANIFEST_NAME}: written by a different job; cannot resume ({detail})")
     elif existing:
-        raise ResumeError(f"{out}: holds shard files ({existing[0]}, ...) but no {MANIFEST_NAME}; choose an empty --out")
+        raise ResumeError(f"{out}: holds shard files ({existing[0]}, ...) but no {MANIFEST_NAME}; choose an empty `out_dir`")
     else:
         man = Manifest(job=job, frames_total=spec.frames, shard_size=spec.shard_size)
     for tmp in out.glob(TEMP_GLOB):  # left by a killed run (we hold the lock); never a finished shard
@@ -364,7 +364,7 @@ def _prepare(spec: GenerateSpec, out: Path, resume: bool, command: str) -> tuple
 def _check_source_length(spec: GenerateSpec) -> None:
     _, source = _context(spec)
     if source.length is not None and spec.frames > source.length:
-        raise ValueError(f"--frames {spec.frames}: source {spec.source!r} has only {source.length} frames")
+        raise ValueError(f"frames {spec.frames}: source {spec.source!r} has only {source.length} frames")
 
 
 def run_generate(spec: GenerateSpec, out_dir: str | Path, *, workers: int = 1, engine: str = "local",
@@ -374,11 +374,11 @@ def run_generate(spec: GenerateSpec, out_dir: str | Path, *, workers: int = 1, e
 
     `resolved_job` (the CLI's every content option, dtofsim.generate.jobfile) is stored in the manifest."""
     if engine not in ("local", "ray"):
-        raise ValueError(f"--engine: expected 'local' or 'ray', got {engine!r}")
+        raise ValueError(f"engine: expected 'local' or 'ray', got {engine!r}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"--workers: expected a positive integer, got {workers!r}")
+        raise ValueError(f"workers: expected a positive integer, got {workers!r}")
     if str(out_dir).strip() == "":
-        raise ValueError("--out: empty path; name the output directory (use --out . for the current one)")
+        raise ValueError("out_dir: empty path; name the output directory (out_dir='.' for the current one)")
     out = Path(out_dir)
     command = command if command is not None else shlex.join(sys.argv)
     _check_source_length(spec)
@@ -388,10 +388,10 @@ def run_generate(spec: GenerateSpec, out_dir: str | Path, *, workers: int = 1, e
         with directory_lock(out, command):
             return _run_locked(spec, out, workers, engine, address, resume, command, progress, resolved_job)
     except PermissionError as err:
-        raise OutputError(f"--out {out}: cannot write {err.filename or out} ({err.strerror})") from err
+        raise OutputError(f"out_dir {out}: cannot write {err.filename or out} ({err.strerror})") from err
     except OSError as err:
         if err.errno in (errno.EROFS, errno.EACCES):
-            raise OutputError(f"--out {out}: cannot write {err.filename or out} ({err.strerror})") from err
+            raise OutputError(f"out_dir {out}: cannot write {err.filename or out} ({err.strerror})") from err
         raise
 
 
@@ -403,11 +403,11 @@ def _make_dir(out: Path) -> None:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except FileExistsError as err:
-        raise OutputError(f"--out {out}: exists and is not a directory") from err
+        raise OutputError(f"out_dir {out}: exists and is not a directory") from err
     except OSError as err:
-        raise OutputError(f"--out {out}: cannot create the directory ({err.strerror}: {err.filename or out})") from err
+        raise OutputError(f"out_dir {out}: cannot create the directory ({err.strerror}: {err.filename or out})") from err
     if not os.access(out, os.W_OK | os.X_OK):
-        raise OutputError(f"--out {out}: the directory is not writable by this user")
+        raise OutputError(f"out_dir {out}: the directory is not writable by this user")
 
 
 def _frame_size(spec: GenerateSpec) -> tuple[int, int]:

@@ -52,7 +52,7 @@ def load_job_file(path: str | Path, allowed: set[str]) -> dict[str, Any]:
     Raises ValueError naming the file (and the key) for unreadable files and unknown keys."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"--config {path}: no such file")
+        raise FileNotFoundError(f"path {path}: no such file")
     text = path.read_bytes().decode("utf-8", errors="replace")
     if path.suffix == ".json":
         try:

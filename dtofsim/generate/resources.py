@@ -87,8 +87,8 @@ def check_disk(out: Any, frames_left: int, bytes_per_frame: float, *, measured: 
         how = "at the finished shards' bytes per frame" if measured else \
             f"at least: raw frame size / {MAX_COMPRESSION:g}, the best compression seen"
         raise ResourceError(f"no space left on {device_of(out)} while writing {out} ({_mb(needed)} needed "
-                            f"for {frames_left:,} frames, {how}; {_mb(free)} free): lower --frames or "
-                            "choose another --out")
+                            f"for {frames_left:,} frames, {how}; {_mb(free)} free): lower `frames` or "
+                            "choose another `out_dir`")
 
 
 def check_memory(profile: Any, width: int, height: int, shard_frames: int, processes: int,
@@ -99,7 +99,7 @@ def check_memory(profile: Any, width: int, height: int, shard_frames: int, proce
     if avail is not None and per * processes > avail:
         z = profile.zones
         raise ResourceError(
-            f"--resolution {width}x{height} with sensor {profile.name!r} ({z.rows}×{z.cols} zones, "
-            f"{z.samples}² rays each, {profile.histogram.bins} bins) and --shard-size {shard_frames} needs about "
+            f"resolution {width}x{height} with sensor {profile.name!r} ({z.rows}×{z.cols} zones, "
+            f"{z.samples}² rays each, {profile.histogram.bins} bins) and shard_size={shard_frames} needs about "
             f"{_mb(per)} per process × {processes} process(es), but {_mb(avail)} of memory is available: "
-            "lower --resolution, --shard-size or --workers, or use a profile with fewer zones")
+            "lower `resolution`, `shard_size` or `workers`, or use a profile with fewer zones")

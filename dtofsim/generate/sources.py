@@ -162,14 +162,14 @@ def open_source(
     """Resolve a `--source` string (see the module docstring). `views` and `units_to_m` apply to
     `scene:PATH` sources only."""
     if not spec:
-        raise ValueError("--source: empty; expected procedural, synthetic, scene:PATH or a dataset name")
+        raise ValueError("source: empty; expected procedural, synthetic, scene:PATH or a dataset name")
     res: tuple[int, int] | None = None
     if resolution is not None:
         width, height = resolution
         res = (width, height)
     if not spec.startswith("scene:") and (views != "fixed" or units_to_m != 1.0):
-        opt = "--views" if views != "fixed" else "--units-to-m"
-        raise ValueError(f"{opt} applies to scene:PATH sources only, not --source {spec}")
+        opt = "views" if views != "fixed" else "units_to_m"
+        raise ValueError(f"{opt} applies to scene:PATH sources only, not source={spec!r}")
     if spec == "procedural":
         return ProceduralSource(root_seed, res or DEFAULT_RESOLUTION, spp)
     if spec == "synthetic":
@@ -177,7 +177,7 @@ def open_source(
     if spec.startswith("scene:"):
         path = Path(spec[len("scene:"):]).expanduser()
         if not path.is_file():
-            raise FileNotFoundError(f"--source {spec}: scene file {path} does not exist")
+            raise FileNotFoundError(f"source {spec}: scene file {path} does not exist")
         return SceneSource(path.resolve(), res or DEFAULT_RESOLUTION, spp, root_seed=root_seed, views=views,
                            units_to_m=units_to_m)
     return DatasetSource(spec, datasets_file, res)
