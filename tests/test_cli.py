@@ -55,3 +55,22 @@ def test_simulate_command_writes_measurement_and_preview(tmp_path) -> None:
 
     z = np.load(out)
     assert z["zone_depth"].shape == (8, 8) and z["sparse"].shape == (120, 160)
+
+
+def test_library_errors_name_parameters_and_the_cli_names_its_flags(tmp_path) -> None:
+    """Library errors name the function's parameters (issue 10); each command translates them."""
+    from dtofsim.cli.options import flag_message
+    from dtofsim.generate.sources import open_source
+
+    with pytest.raises(ValueError) as exc:
+        open_source("synthetic", root_seed=0, views="random")
+    assert str(exc.value).startswith("views applies") and "source='synthetic'" in str(exc.value)
+    flags = {"views": "--views", "source": "--source", "resume": "--resume", "out_dir": "--out"}
+    assert flag_message(exc.value, flags) == "--views applies to scene:PATH sources only, not --source synthetic"
+    assert flag_message(ValueError("/x: pass resume=True, or choose another `out_dir`"), flags) == \
+        "/x: pass --resume, or choose another --out"
+    assert flag_message(ValueError("out_dir '/a b': (out_dir='/a b')"), flags) == "--out '/a b': (--out /a b)"
+    assert flag_message(ValueError("sources only"), flags) == "sources only"  # no partial words
+    r = CliRunner().invoke(main, ["generate", "--sensor", "vl53l5cx", "--source", "", "--frames", "1", "--seed", "0",
+                                  "--out", str(tmp_path / "o")])
+    assert r.exit_code == 1 and "--source: empty" in r.output, r.output
