@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from .options import library_error
+
 
 @click.command("ablate", context_settings={"help_option_names": ["-h", "--help"]})
 @click.argument("config", type=click.Path(exists=True, dir_okay=False))
@@ -26,7 +28,7 @@ def ablate(config, out, resume, engine, workers, quiet) -> None:
         cfg = load_config(config)
         result = run_ablation(cfg, out, resume=resume, engine=engine, workers=workers, progress=not quiet)
     except (ConfigError, ResumeError, ValueError, FileNotFoundError, KeyError) as exc:
-        raise click.ClickException(str(exc)) from exc
+        raise library_error(exc, {"resume": "--resume", "out": "--out", "engine": "--engine"}) from exc
     click.echo(result.files["md"].read_text())
     click.echo(f"trained {len(result.trained)} run(s), skipped {len(result.skipped)} finished; "
                f"results in {result.out}")

@@ -223,7 +223,7 @@ def test_resume_skips_finished_runs(ablation, tmp_path: Path) -> None:
     cfg_path, out, _ = ablation
     done = {p: p.stat().st_mtime_ns for p in (out / "runs").glob("*/seed-*/DONE")}
     assert len(done) == 2
-    with pytest.raises(AblationError, match="pass --resume"):
+    with pytest.raises(AblationError, match="pass resume=True"):
         run_ablation(cfg_path, out, progress=False, log=lambda m: None)
     again = run_ablation(cfg_path, out, resume=True, progress=False, log=lambda m: None)
     assert again.trained == [] and sorted(again.skipped) == [("Standard", 0), ("w/o SR", 0)]

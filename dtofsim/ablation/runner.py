@@ -222,10 +222,10 @@ def _config_record(cfg: AblationConfig) -> dict[str, Any]:
 def _check_out(cfg: AblationConfig, out: Path, resume: bool) -> None:
     marker = out / CONFIG_NAME
     if marker.is_file() and not resume:
-        raise AblationError(f"{out}: already holds an ablation ({CONFIG_NAME}); pass --resume to finish it, "
-                            "or choose another --out")
+        raise AblationError(f"{out}: already holds an ablation ({CONFIG_NAME}); pass resume=True to finish it, "
+                            "or choose another `out`")
     if not marker.is_file() and out.is_dir() and any(out.iterdir()) and not resume:
-        raise AblationError(f"{out}: not empty and not an ablation folder; choose an empty --out")
+        raise AblationError(f"{out}: not empty and not an ablation folder; choose an empty `out`")
     if marker.is_file():
         old = json.loads(marker.read_text())
         if old.get("config", {}).get("name") != cfg.name:
@@ -239,7 +239,7 @@ def run_ablation(cfg: AblationConfig | str | Path, out: str | Path, *, resume: b
     if not isinstance(cfg, AblationConfig):
         cfg = load_config(cfg)
     if engine not in ("local", "ray"):
-        raise ValueError(f"--engine: expected 'local' or 'ray', got {engine!r}")
+        raise ValueError(f"engine: expected 'local' or 'ray', got {engine!r}")
     workers = cfg.workers if workers is None else workers
     log = log or (lambda msg: print(f"[ablate] {msg}", file=sys.stderr, flush=True))
     out = Path(out)
@@ -291,13 +291,13 @@ def _run_locked(cfg: AblationConfig, out: Path, *, resume: bool, engine: str, wo
             if done is not None:
                 if done.get("key") != key:
                     raise AblationError(f"{run_dir}/{DONE_NAME}: finished with another configuration "
-                                        f"({_diff(done.get('inputs'), inputs)}); use a new --out")
+                                        f"({_diff(done.get('inputs'), inputs)}); use a new `out`")
                 skipped.append((v.name, seed))
                 done_runs.append(json.loads((run_dir / "test_metrics.json").read_text()))
             else:
                 old = _old_key(run_dir)
                 if (run_dir / "last.pt").is_file() and old is not None and old != key:
-                    raise AblationError(f"{run_dir}: a partial run of another configuration; use a new --out")
+                    raise AblationError(f"{run_dir}: a partial run of another configuration; use a new `out`")
                 pending.append((v, seed, run_dir, key, inputs))
 
     # --- the test set (every run needs it), then the training sets of variants with pending runs
