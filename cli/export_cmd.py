@@ -8,6 +8,8 @@ from pathlib import Path
 
 import click
 
+from .options import library_error
+
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @click.argument("directory", type=click.Path(exists=True, file_okay=False))
@@ -35,7 +37,7 @@ def export(directory: str, fmt: str, out_dir: str, split: str, quiet: bool) -> N
         finally:
             bar.close()
     except (ValueError, FileNotFoundError, SchemaError) as exc:
-        raise click.ClickException(str(exc)) from exc
+        raise library_error(exc, {"split": "--split", "out_dir": "--out"}) from exc
     splits = ", ".join(f"{k} {v}" for k, v in report.splits.items())
     click.echo(f"wrote {report.frames} frames ({splits}) to {out_dir} [{fmt}]")
     if report.resized_from:

@@ -6,6 +6,8 @@ import json
 
 import click
 
+from .options import library_error
+
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 def shards() -> None:
@@ -82,7 +84,7 @@ def convert(directory: str, compression: str, out_dir: str) -> None:
     try:
         man = convert_shards(directory, out_dir, compression, command=command)
     except (FileNotFoundError, ValueError, SchemaError) as exc:
-        raise click.ClickException(str(exc)) from exc
+        raise library_error(exc, {"out_dir": "--out"}) from exc
     size = sum(r.bytes for r in man.shards.values())
     click.echo(f"{out_dir}: {len(man.shards)} shard(s), {man.frames_done} frames, {size / 1e6:.1f} MB ({compression}); "
                f"check with `dtofsim shards verify {out_dir}`")

@@ -84,17 +84,17 @@ def parse_split(text: str | None) -> dict[str, float]:
         except ValueError:
             frac = float("nan")
         if not sep or not name or not 0.0 <= frac <= 1.0:
-            raise ValueError(f"--split {text!r}: expected name=fraction with 0 ≤ fraction ≤ 1, e.g. train=0.9, got {part!r}")
+            raise ValueError(f"split {text!r}: expected name=fraction with 0 ≤ fraction ≤ 1, e.g. train=0.9, got {part!r}")
         if name in out:
-            raise ValueError(f"--split {text!r}: split {name!r} given twice")
+            raise ValueError(f"split {text!r}: split {name!r} given twice")
         out[name] = frac
     total = sum(out.values())
     if total > 1.0 + 1e-9:
-        raise ValueError(f"--split {text!r}: fractions sum to {total:g}, more than 1")
+        raise ValueError(f"split {text!r}: fractions sum to {total:g}, more than 1")
     if "test" not in out:
         out["test"] = max(0.0, 1.0 - total)
     elif total < 1.0 - 1e-9:
-        raise ValueError(f"--split {text!r}: fractions sum to {total:g}; they must sum to 1 when 'test' is given")
+        raise ValueError(f"split {text!r}: fractions sum to {total:g}; they must sum to 1 when 'test' is given")
     out.setdefault("train", 0.0)
     return out
 
@@ -195,9 +195,9 @@ def export_zju_l5(shard_dir: str | Path, out_dir: str | Path, *, split: str | No
     fractions = parse_split(split)
     man = Manifest.load(src)
     if (out / "data.json").exists():
-        raise ValueError(f"{out}: already holds an export (data.json); choose another --out")
+        raise ValueError(f"{out}: already holds an export (data.json); choose another `out_dir`")
     if out.resolve() == src.resolve():
-        raise ValueError(f"--out {out}: is the shard directory itself; choose another folder")
+        raise ValueError(f"out_dir {out}: is the shard directory itself; choose another folder")
     names = sorted(man.shards)
     if not names:
         raise ValueError(f"{src}: the manifest lists no finished shard; nothing to export")

@@ -81,9 +81,9 @@ def convert_shards(src_dir: str | Path, out_dir: str | Path, compression: str, *
     compression_kwargs(compression)  # an unknown name fails before anything is written
     man = Manifest.load(src)
     if out.exists() and out.resolve() == src.resolve():
-        raise ValueError(f"--out {out}: is the source directory; convert into a new folder")
+        raise ValueError(f"out_dir {out}: is the source directory; convert into a new folder")
     if (out / MANIFEST_NAME).exists() or any(out.glob("shard-*.h5")):
-        raise ValueError(f"{out}: already holds shards or a {MANIFEST_NAME}; choose an empty --out")
+        raise ValueError(f"{out}: already holds shards or a {MANIFEST_NAME}; choose an empty `out_dir`")
     report = verify(src, deep=False)
     broken = [p for p in report.problems if p.kind != "unfinished"]
     if broken:
