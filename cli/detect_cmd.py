@@ -43,7 +43,7 @@ def detect(directory, prior, mde_model, strength, seed, detect_method, backend, 
                                   command=command, method=detect_method, backend=backend, device=device,
                                   tol=tol)
     except (ValueError, FileNotFoundError, OSError) as err:
-        raise library_error(err, {"prior": "--prior"}) from err
+        raise library_error(err, {"prior": "--prior", "model": "--mde-model"}) from err
     click.echo(f"{'shard':<20} {'TP':>6} {'FP':>6} {'FN':>6} {'precision':>9} {'recall':>7} {'F1':>6}")
     for name, c in [*counts.per_shard.items(), ("total", counts)]:
         click.echo(f"{name:<20} {c.tp:>6} {c.fp:>6} {c.fn:>6} {c.precision:>9.3f} {c.recall:>7.3f} {c.f1:>6.3f}")

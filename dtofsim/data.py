@@ -224,7 +224,7 @@ def collate_mixed(items: Sequence[dict[str, torch.Tensor]]) -> dict[str, torch.T
     sizes = [tuple(it["rgb"].shape[-2:]) for it in items if "rgb" in it]
     if len(set(sizes)) > 1:
         raise ValueError(f"collate_mixed: images of different sizes in one batch (H, W: {sorted(set(sizes))}); "
-                         "generate every sensor at one --resolution")
+                         "generate every sensor's shards at one resolution")
     zone_keys = [k for k in ZONE_KEYS if k in keys]
     batch = _default_collate([{k: v for k, v in it.items() if k not in zone_keys} for it in items])
     if not zone_keys:

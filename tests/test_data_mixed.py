@@ -55,7 +55,7 @@ def test_collate_mixed_pads_zones_with_a_mask(two_sensors) -> None:
 def test_collate_mixed_refuses_mixed_image_sizes(two_sensors, tmp_path) -> None:
     spec = GenerateSpec(sensor="vl53l5cx", source="synthetic", frames=1, seed=4, resolution=(48, 36))
     run_generate(spec, tmp_path / "big", progress=False, command="")
-    with pytest.raises(ValueError, match=r"images of different sizes.*--resolution"):
+    with pytest.raises(ValueError, match=r"images of different sizes.*at one resolution"):
         collate_mixed([two_sensors["vl53l5cx"][0], ShardDataset(tmp_path / "big")[0]])
     with pytest.raises(ValueError, match="empty batch"):
         collate_mixed([])

@@ -191,7 +191,7 @@ def test_depth_anything_preprocess_normalises():
 def test_depth_anything_missing_weights_message(tmp_path):
     pytest.importorskip("transformers")
     prior = mde.load("depth-anything-v2", model=str(tmp_path / "none"), local_files_only=True)
-    with pytest.raises(OSError, match="--mde-model"):
+    with pytest.raises(OSError, match="Pass `model`, a local directory"):
         prior.predict(make_frame())
 
 

@@ -70,7 +70,7 @@ class DepthAnythingV2(MDEPrior):
             except OSError as exc:
                 raise OSError(
                     f"depth-anything-v2: cannot load weights from {self.model_id!r} ({exc}). "
-                    "Pass --mde-model with a local directory holding config.json and "
+                    "Pass `model`, a local directory holding config.json and "
                     "model.safetensors (e.g. from `huggingface-cli download "
                     "depth-anything/Depth-Anything-V2-Small-hf --local-dir DIR`).") from exc
             self._torch_dtype = getattr(torch, self.dtype)

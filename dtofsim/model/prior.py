@@ -85,8 +85,8 @@ def batch_prior(batch: dict[str, Any], mode: str, seed: int = 0) -> torch.Tensor
     if mode == "shard":
         if "mde_inv" not in batch:
             raise KeyError(
-                "--prior shard: the batch has no 'mde_inv' (the shards were written without an MDE "
-                "prior); use --prior synthetic or --prior none"
+                "prior mode 'shard': the batch has no 'mde_inv' (the shards were written without an MDE "
+                "prior); use the prior mode 'synthetic' or 'none'"
             )
         return batch["mde_inv"].float()
     pre = batch.get("synthetic_prior")

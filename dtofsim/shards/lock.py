@@ -86,7 +86,7 @@ def _acquire_fd(path: Path) -> tuple[int, dict[str, Any]]:
                     if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
                         raise DirectoryLocked(f"{path.parent}: another process is writing this directory: "
                                               f"{_describe(_read_owner(fd))}; wait for it to finish, or "
-                                              "choose another --out") from None
+                                              "choose another directory") from None
                     if err.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS):
                         raise
                     _check_by_pid(path, _read_owner(fd))  # no flock here: trust the pid
