@@ -160,7 +160,7 @@ def verify(directory: str | Path, *, deep: bool = True) -> VerifyReport:
     for name in sorted(set(man.shards) - expected):
         report.problems.append(Problem(name, "foreign", "listed in the manifest but outside the job's shard range"))
     for tmp in sorted(out.glob(TEMP_GLOB)):
-        report.warnings.append(f"{tmp.name}: temp file of an interrupted run (never read; --resume removes it)")
+        report.warnings.append(f"{tmp.name}: temp file of an interrupted run (never read; `dtofsim generate ... --resume` removes it)")
     return report
 
 
