@@ -13,7 +13,7 @@ from dtofsim.atomic import atomic_output
 from dtofsim.labels import LABELS
 from dtofsim.sim.simulate import PRESETS
 
-from .options import parse_components, parse_resolution
+from .options import library_error, parse_components, parse_resolution
 
 
 @click.command()
@@ -52,7 +52,7 @@ def simulate(sensor: str, source: str, index: int, seed: int, preset: str, compo
         frame, _ = src.frame(index)
         m = dtofsim.simulate(frame, profile, seed=seed, sample_id=index, preset=preset, components=components)
     except (ValueError, FileNotFoundError) as exc:
-        raise click.ClickException(str(exc)) from None
+        raise library_error(exc, {"source": "--source", "views": "--views", "units_to_m": "--units-to-m"}) from None
     click.echo(m.config)
     why = implausible(frame, m, profile)
     if why is not None:
