@@ -3,6 +3,7 @@ translation of library errors into the commands' flags."""
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Mapping
 
@@ -24,9 +25,14 @@ def flag_message(exc: BaseException, flags: Mapping[str, str]) -> str:
         text = re.sub(rf"^{n}(?=[\s:])", flag, text)
         text = re.sub(rf"(?<![\w-]){n}=True\b", flag, text)
         text = re.sub(rf"(?<![\w-]){n}=(?:'([^']*)'|\"([^\"]*)\"|([^\s,;)]+))",
-                      lambda m, flag=flag: f"{flag} {next(g for g in m.groups() if g is not None)}", text)
+                      functools.partial(_as_flag, flag), text)
         text = text.replace(f"`{name}`", flag)
     return text
+
+
+def _as_flag(flag: str, match: re.Match[str]) -> str:
+    """`flag VALUE` for a matched `name=VALUE` (VALUE unquoted)."""
+    return f"{flag} {next(g for g in match.groups() if g is not None)}"
 
 
 def library_error(exc: BaseException, flags: Mapping[str, str]) -> click.ClickException:
