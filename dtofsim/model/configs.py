@@ -28,7 +28,8 @@ class ModelConfig:
         n_bins: AdaBins bins per image (paper N = 128).
         max_depth_m: upper end of the bin range (paper 0-10 m); also the output clamp.
         min_depth_m: lower end of the output clamp.
-        cspn_iters: propagation steps T (outputs at 0, T/2, T are aggregated).
+        cspn_iters: propagation steps T (outputs at 0, T/2, T are aggregated). tiny 4, small 8
+            (the first implementation had 6 and 12; its checkpoints keep theirs).
         cspn_kernels: propagation kernel sizes (paper 3, 5, 7).
         affinity_channels: width of the affinity branch at 1/2 resolution.
         sparse_kernel: size of the large-kernel dilated conv on the sparse map.
@@ -52,7 +53,7 @@ class ModelConfig:
     n_bins: int = 32
     max_depth_m: float = 10.0
     min_depth_m: float = 1e-3
-    cspn_iters: int = 6
+    cspn_iters: int = 4
     cspn_kernels: tuple[int, ...] = (3, 5, 7)
     affinity_channels: int = 16
     sparse_kernel: int = 7
@@ -107,7 +108,7 @@ CONFIGS: dict[str, ModelConfig] = {
         depth_channels=(16, 32, 48, 64, 96),
         decoder_channels=(160, 112, 64, 48),
         n_bins=128,
-        cspn_iters=12,
+        cspn_iters=8,
         affinity_channels=32,
     ),
     "large": ModelConfig(

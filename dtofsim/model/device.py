@@ -2,9 +2,9 @@
 
 Mixed precision: on CUDA the forward pass runs under `torch.autocast` in bfloat16 by default
 (`precision="auto"`; same exponent range as float32, so SILog's logarithms need no loss scaling);
-"fp16" uses float16 with a gradient scaler. On the CPU "auto" means float32 (bfloat16 autocast is
-slower than float32 on CPUs without AMX/AVX512-BF16, such as this project's build machine), but
-"bf16" can be asked for. The parameter-free parts of the model (the aligned base, the CSPN
+"fp16" uses float16 with a gradient scaler. On the CPU "auto" means float32: bfloat16 autocast pays
+only on CPUs with AMX / AVX512-BF16 (bench/train_small.py --precision bf16 measures it) and is
+much slower elsewhere, so it is asked for explicitly with "bf16". The parameter-free parts of the model (the aligned base, the CSPN
 propagation) always run in float32 (dtofsim.model.net).
 """
 

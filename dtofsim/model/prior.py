@@ -41,13 +41,15 @@ class Indexed(torch.utils.data.Dataset):
     With `prior_mode="synthetic"` the item also carries its synthetic prior ("synthetic_prior",
     computed with `seed`, and "synthetic_prior_seed"), so DataLoader workers compute it in
     parallel with the training step instead of the main process computing it per batch; the maps
-    are cached per process (the prior of a sample is the same every epoch).
+    are cached per process up to `cache_mb` (the prior of a sample is the same every epoch).
     """
 
-    def __init__(self, dataset: Any, prior_mode: str = "none", seed: int = 0, cache: bool = True):
+    def __init__(self, dataset: Any, prior_mode: str = "none", seed: int = 0, cache_mb: float = 512.0):
         self.dataset = dataset
-        self.prior_mode, self.seed, self.cache = prior_mode, int(seed), cache
+        self.prior_mode, self.seed = prior_mode, int(seed)
+        self.cache_bytes = int(cache_mb * 2**20)
         self._cache: dict[int, torch.Tensor] = {}
+        self._cached = 0
 
     def __len__(self) -> int:
         return len(self.dataset)
@@ -60,8 +62,10 @@ class Indexed(torch.utils.data.Dataset):
             prior = self._cache.get(sid)
             if prior is None:
                 prior = torch.from_numpy(synthetic_prior(item["depth"][0].float().numpy(), self.seed, sid))[None]
-                if self.cache:
+                size = prior.numel() * prior.element_size()
+                if self._cached + size <= self.cache_bytes:
                     self._cache[sid] = prior
+                    self._cached += size
             item["synthetic_prior"] = prior
             item["synthetic_prior_seed"] = torch.tensor(self.seed)
         return item
