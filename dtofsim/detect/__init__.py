@@ -6,24 +6,7 @@ without N×N memory) · `kernel` (the fused numba kernel of the region term) · 
 detector over shard folders and storing `zone_anomaly`).
 """
 
-from .method import (
-    DEFAULT_METHOD,
-    METHODS,
-    DetectionResult,
-    detect_anomalies,
-    gated_threshold,
-    otsu_threshold,
-    spearman_rank,
-    topk_threshold,
-)
+from . import method
+from .method import *  # noqa: F403  (the public names are method.__all__)
 
-__all__ = [
-    "DEFAULT_METHOD",
-    "METHODS",
-    "DetectionResult",
-    "detect_anomalies",
-    "gated_threshold",
-    "otsu_threshold",
-    "spearman_rank",
-    "topk_threshold",
-]
+__all__ = list(method.__all__)

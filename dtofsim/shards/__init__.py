@@ -5,40 +5,7 @@
 `integrity` (`verify`, `info`: the public entry points).
 """
 
-from .integrity import (
-    DATASETS,
-    SCHEMA_VERSION,
-    Manifest,
-    Problem,
-    SchemaError,
-    ShardRecord,
-    ShardWriter,
-    VerifyReport,
-    frame_record,
-    info,
-    open_shard,
-    read_frame,
-    report_dict,
-    to_frame,
-    to_measurement,
-    verify,
-)
+from . import integrity
+from .integrity import *  # noqa: F403  (the public names are integrity.__all__)
 
-__all__ = [
-    "DATASETS",
-    "SCHEMA_VERSION",
-    "Manifest",
-    "Problem",
-    "SchemaError",
-    "ShardRecord",
-    "ShardWriter",
-    "VerifyReport",
-    "frame_record",
-    "info",
-    "open_shard",
-    "read_frame",
-    "report_dict",
-    "to_frame",
-    "to_measurement",
-    "verify",
-]
+__all__ = list(integrity.__all__)

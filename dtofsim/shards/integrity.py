@@ -39,6 +39,7 @@ __all__ = [
     "info",
     "open_shard",
     "read_frame",
+    "report_dict",
     "to_frame",
     "to_measurement",
     "verify",
