@@ -37,7 +37,8 @@ def implausible(frame: Frame, m: Measurement, profile: SensorProfile) -> str | N
         return f"{frame.source}: median depth {median:.4g} m is beyond the {profile.name} maximum range {max_m:g} m ({hint})"
     if not np.asarray(m.valid).any():
         return (f"{frame.source}: no zone of {profile.name} reports a target (depth {known.min():.3g}–"
-                f"{known.max():.3g} m, median {median:.3g} m; scene units not metres? see --units-to-m)")
+                f"{known.max():.3g} m, median {median:.3g} m: dark, glossy or out-of-range surfaces, or a "
+                f"scene file in other units than metres, see units_to_m / --units-to-m)")
     return None
 
 
