@@ -38,6 +38,8 @@ from ..shards.manifest import (
     ShardRecord,
     file_sha256,
     job_id,
+    shard_bounds,
+    shard_count,
     shard_name,
 )
 from ..shards.reader import format_components
@@ -107,11 +109,10 @@ class GenerateSpec:
 
     @property
     def num_shards(self) -> int:
-        return -(-self.frames // self.shard_size)
+        return shard_count(self.frames, self.shard_size)
 
     def shard_range(self, index: int) -> tuple[int, int]:
-        first = index * self.shard_size
-        return first, min(first + self.shard_size, self.frames)
+        return shard_bounds(index, self.shard_size, self.frames)
 
     def job(self, profile: Any) -> dict[str, Any]:
         """The manifest's job record: this spec plus the profile's hash and the versions."""

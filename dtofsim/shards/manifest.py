@@ -23,6 +23,8 @@ __all__ = [
     "ShardRecord",
     "file_sha256",
     "job_id",
+    "shard_bounds",
+    "shard_count",
     "shard_name",
 ]
 
@@ -109,6 +111,17 @@ class ShardRecord:
     content_sha256: str
 
 
+def shard_count(frames: int, shard_size: int) -> int:
+    """Shards of `shard_size` frames needed for `frames` (the last one may be short)."""
+    return -(-frames // shard_size)
+
+
+def shard_bounds(index: int, shard_size: int, frames: int) -> tuple[int, int]:
+    """[first, end) global frame indices of shard `index`: shard k holds [k·K, min((k+1)·K, N))."""
+    first = index * shard_size
+    return first, min(first + shard_size, frames)
+
+
 @dataclass
 class Manifest:
     """The job configuration and the finished shards of one output directory."""
@@ -126,12 +139,11 @@ class Manifest:
 
     @property
     def num_shards(self) -> int:
-        return -(-self.frames_total // self.shard_size)
+        return shard_count(self.frames_total, self.shard_size)
 
     def shard_range(self, index: int) -> tuple[int, int]:
         """[first, end) global frame indices of shard `index`."""
-        first = index * self.shard_size
-        return first, min(first + self.shard_size, self.frames_total)
+        return shard_bounds(index, self.shard_size, self.frames_total)
 
     @property
     def complete(self) -> bool:
