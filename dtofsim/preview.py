@@ -246,15 +246,23 @@ def preview_index(directory: str | Path, index: int, out_path: str | Path, zone:
     from .data import ShardDataset
     from .shards.reader import to_frame, to_measurement
 
+    from .shards.schema import SchemaError
+
     ds = ShardDataset(directory)
     try:
+        name, i = ds.locate(index)
         rec = ds.record(index)
         prof = _stored_profile(ds.attrs.get("profile_toml", ""))
+        frame = to_frame(rec)
+    except SchemaError as err:
+        if str(Path(directory)) in str(err):
+            raise
+        raise SchemaError(f"{Path(directory) / name}: {err}") from None
     finally:
         ds.close()
     title = f"{Path(directory).name} frame {rec['frame_index']} ({ds.attrs['sensor']}, preset {ds.attrs['preset']})"
     bin_m = None if prof is None else float(prof.histogram.bin_m)
-    return preview_panel(to_frame(rec), to_measurement(rec), out_path, zone=zone, title=title, bin_width_m=bin_m,
+    return preview_panel(frame, to_measurement(rec), out_path, zone=zone, title=title, bin_width_m=bin_m,
                          profile=prof)
 
 

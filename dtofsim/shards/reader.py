@@ -22,11 +22,13 @@ from .schema import (
     DATASETS,
     FORMAT_NAME,
     REQUIRED_ATTRS,
+    STRING_DATASETS,
+    STRINGS_CHECKED_SINCE,
     CorruptShardError,
     SchemaError,
     check_version,
 )
-from .writer import ContentHasher, attrs_digest
+from .writer import ContentHasher, attrs_digest, strings_digest
 
 __all__ = ["attrs_dict", "format_components", "parse_components", "content_checksum", "open_shard", "read_frame",
            "to_frame", "to_measurement", "validate"]
@@ -101,6 +103,8 @@ def _validate(f: h5py.File, where: str) -> None:
         attrs = attrs_dict(f)
         if attrs.get("attrs_sha256") != attrs_digest(attrs):
             raise CorruptShardError(f"{where}: attributes do not match their checksum attrs_sha256 (damaged file)")
+    if _version_at_least(version, STRINGS_CHECKED_SINCE) and "strings_sha256" not in f:
+        raise SchemaError(f"{where}: dataset 'strings_sha256' missing (required from schema {STRINGS_CHECKED_SINCE})")
     n = int(f.attrs["num_frames"])
     sizes: dict[str, int] = {}
     for name, spec in DATASETS.items():
@@ -144,9 +148,15 @@ def read_frame(f: h5py.File, i: int, keys: tuple[str, ...] | None = None) -> dic
     """Frame `i` of an open shard: every (or the named) dataset's slice; strings decoded.
 
     A chunk that fails its Fletcher-32 checksum (or any other read failure) raises
-    CorruptShardError naming the shard, the frame and the dataset."""
+    CorruptShardError naming the shard, the frame and the dataset; so do strings that differ from
+    the frame's `strings_sha256` (schema 1.2: all of the frame's strings are read to check one)."""
+    wanted = tuple(keys or DATASETS)
+    strings = [n for n in wanted if n in STRING_DATASETS]
+    check = bool(strings) and "strings_sha256" in f
+    if check:
+        wanted = (*wanted, *(n for n in (*STRING_DATASETS, "strings_sha256") if n not in wanted))
     out: dict[str, Any] = {}
-    for name in keys or DATASETS:
+    for name in wanted:
         try:
             if name not in f:
                 continue
@@ -155,6 +165,13 @@ def read_frame(f: h5py.File, i: int, keys: tuple[str, ...] | None = None) -> dic
         except READ_ERRORS as err:
             raise CorruptShardError(f"{f.filename}: frame {i}, dataset {name!r} cannot be read: damaged file "
                                     f"({type(err).__name__}: {err}); `dtofsim shards verify` lists the damage") from err
+    if check:
+        if not np.array_equal(strings_digest(out), np.asarray(out["strings_sha256"])):
+            raise CorruptShardError(f"{f.filename}: frame {i}, strings {', '.join(STRING_DATASETS)} do not match "
+                                    "strings_sha256: damaged file; `dtofsim shards verify` lists the damage")
+        for name in (*STRING_DATASETS, "strings_sha256"):
+            if keys is not None and name not in keys:
+                out.pop(name, None)
     return out
 
 
@@ -169,8 +186,17 @@ def to_frame(rec: dict[str, Any]) -> Frame:
         normals=None if normals is None else normals.astype(np.float32),
         material=rec.get("material"),
         source=rec.get("source", ""),
-        scene=json.loads(rec.get("scene_json", "null")),
+        scene=_scene(rec),
     )
+
+
+def _scene(rec: dict[str, Any]) -> Any:
+    """The frame's `scene_json`, parsed; SchemaError naming the frame when it is not JSON."""
+    try:
+        return json.loads(rec.get("scene_json", "null"))
+    except (ValueError, RecursionError) as err:
+        raise SchemaError(f"frame {rec.get('frame_index', '?')} ({rec.get('source', '')!r}): dataset 'scene_json' "
+                          f"is not JSON ({err})") from None
 
 
 def to_measurement(rec: dict[str, Any]) -> Measurement:

@@ -34,9 +34,11 @@ __all__ = [
 ]
 
 FORMAT_NAME = "dtofsim-shard"
-SCHEMA_VERSION = "1.1"
+SCHEMA_VERSION = "1.2"
 """major.minor: a reader accepts any minor of its major; a newer major is refused.
-1.1: Fletcher-32 on every dataset (checked on every read) and `attrs_sha256`."""
+1.1: Fletcher-32 on every dataset (checked on every read) and `attrs_sha256`.
+1.2: `strings_sha256`, a checksum of each frame's strings (HDF5 puts no filter on those), checked
+whenever one of them is read."""
 
 DEFAULT_COMPRESSION = "blosc-lz4"
 """Blosc lz4 + byte shuffle: about gzip's size at 25× its write speed and 14× its read speed
@@ -90,6 +92,8 @@ DATASETS: dict[str, DatasetSpec] = {
         DatasetSpec("sim_config", (), "str", True, "the simulator's own text of what produced the zones"),
         DatasetSpec("frame_index", (), "int64", True, "global frame index in the job (the simulator's sample_id)"),
         DatasetSpec("frame_seed", (), "uint64", True, "seed the source used for this frame (0 when it uses none)"),
+        DatasetSpec("strings_sha256", (32,), "uint8", False, "sha256 of the frame's strings (source, scene_json, "
+                    "sim_config; each as 8-byte little-endian length + UTF-8), checked when one is read (1.2)"),
     )
 }
 
@@ -116,6 +120,10 @@ REQUIRED_ATTRS = (
 CHECKED_SINCE = "1.1"
 """First schema version whose datasets all carry Fletcher-32 and whose file has `attrs_sha256`
 (sha256 of the attributes, checked when a reader opens the file)."""
+STRINGS_CHECKED_SINCE = "1.2"
+"""First schema version whose shards carry `strings_sha256` (required from then on)."""
+STRING_DATASETS = ("source", "scene_json", "sim_config")
+"""The per-frame strings, in the order `strings_sha256` hashes them."""
 UNHASHED_ATTRS = frozenset({"command", "content_sha256", "attrs_sha256"})
 """Attributes left out of the content checksum: the command line (differs between runs that
 write the same content, e.g. another `--workers`) and the checksum itself."""

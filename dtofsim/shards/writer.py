@@ -34,12 +34,14 @@ from .schema import (
     FORMAT_NAME,
     REQUIRED_ATTRS,
     SCHEMA_VERSION,
+    STRING_DATASETS,
     UNHASHED_ATTRS,
     compression_kwargs,
     numpy_dtype,
 )
 
-__all__ = ["ContentHasher", "ShardWriter", "attrs_digest", "frame_record", "publish_image", "unique_temp"]
+__all__ = ["ContentHasher", "ShardWriter", "attrs_digest", "frame_record", "publish_image", "strings_digest",
+           "unique_temp"]
 
 LIBVER = ("v110", "v110")
 SMALL_FRAME_BYTES = 4096
@@ -105,6 +107,22 @@ def attrs_digest(attrs: dict[str, Any]) -> str:
     h = hashlib.sha256()
     _hash_attrs(h, attrs)
     return h.hexdigest()
+
+
+def strings_digest(rec: dict[str, Any]) -> np.ndarray:
+    """`strings_sha256` of one frame (schema 1.2): sha256 over its strings in `STRING_DATASETS`
+    order, each as an 8-byte little-endian length and its UTF-8 bytes, as (32,) uint8.
+
+    HDF5 stores variable-length strings in its global heap with no filter, so Fletcher-32 cannot
+    cover them; without this a flipped byte in `sim_config` or `scene_json` read back as other
+    text (issue 19 §3). The digest itself is a chunked dataset with Fletcher-32."""
+    h = hashlib.sha256()
+    for name in STRING_DATASETS:
+        value = rec.get(name, "")
+        raw = value.encode("utf-8") if isinstance(value, str) else bytes(value)
+        h.update(len(raw).to_bytes(8, "little"))
+        h.update(raw)
+    return np.frombuffer(h.digest(), np.uint8).copy()
 
 
 class ContentHasher:
@@ -259,6 +277,7 @@ class ShardWriter:
         """Write the next frame (a `frame_record`); all frames of a shard need the same keys and shapes."""
         if self._count >= self.num_frames:
             raise ValueError(f"{self.path.name}: already holds its {self.num_frames} frames")
+        rec = {**rec, "strings_sha256": strings_digest(rec)}
         if self._keys is None:
             self._create(rec)
         keys = tuple(k for k in DATASETS if k in rec)
