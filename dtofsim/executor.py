@@ -11,6 +11,11 @@ Engines (`ENGINES`, the `--engine` choices):
   or on a local one of `workers` CPUs; the tasks must find their inputs and outputs on storage
   every node sees.
 
+A pool worker dies with the process that started it: a killed `dtofsim generate --workers 2`
+used to leave its workers rendering for minutes. Each worker asks Linux to kill it when its
+parent exits (`prctl(PR_SET_PDEATHSIG)`, `watch_parent`), and elsewhere a daemon thread polls
+`os.getppid()` and exits the worker once the parent is gone.
+
 Inside a task, `progress(n)` advances the caller's `Progress` bar and `notify(message)` hands a
 message to the caller's `on_message` (inline and pool workers; both return at once). A Ray task has
 no channel back: `notify` returns False (say it locally) and the bar advances by `units(result)`
@@ -19,8 +24,14 @@ when the task's result arrives.
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
+import os
 import queue
+import signal
+import sys
+import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -29,7 +40,7 @@ from typing import Any, Generic, TypeVar
 from .progress import Progress
 from .registry import Registry
 
-__all__ = ["ENGINES", "in_worker", "notify", "progress", "run_tasks"]
+__all__ = ["ENGINES", "in_worker", "notify", "progress", "run_tasks", "watch_parent"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -100,7 +111,7 @@ def _run_local(job: _Job[Any, Any]) -> None:
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
     with ProcessPoolExecutor(max_workers=min(job.workers, len(job.tasks)), mp_context=ctx,
-                             initializer=_pool_init, initargs=(q, job.worker_setup, job.setup_args)) as pool:
+                             initializer=_pool_init, initargs=(q, job.worker_setup, job.setup_args, os.getpid())) as pool:
         pending = {pool.submit(job.fn, task) for task in job.tasks}
         try:
             while pending:
@@ -115,8 +126,40 @@ def _run_local(job: _Job[Any, Any]) -> None:
         _drain(q, job)
 
 
-def _pool_init(q: Any, worker_setup: Callable[..., None] | None, setup_args: tuple[Any, ...]) -> None:
+PR_SET_PDEATHSIG = 1
+"""prctl option (linux/prctl.h): the signal this process gets when its parent exits."""
+PARENT_POLL_S = 1.0
+"""Where prctl is unavailable, how often a worker checks that its parent still runs."""
+
+
+def watch_parent(parent_pid: int, *, use_prctl: bool = True) -> str:
+    """End this process when `parent_pid` (its parent) exits; returns how: "prctl" (Linux kills
+    it with SIGKILL, whatever it is doing) or "poll" (a daemon thread checks `os.getppid()`, the
+    portable way; `use_prctl=False` asks for it)."""
+    if use_prctl and sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0:
+                if os.getppid() != parent_pid:  # the parent died before the request took effect
+                    os._exit(1)
+                return "prctl"
+        except (OSError, AttributeError):
+            pass
+
+    def poll() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)  # re-parented: the process that started this worker is gone
+
+    threading.Thread(target=poll, name="dtofsim-parent-watch", daemon=True).start()
+    return "poll"
+
+
+def _pool_init(q: Any, worker_setup: Callable[..., None] | None, setup_args: tuple[Any, ...],
+               parent_pid: int | None = None) -> None:
     global _CHANNEL, _IN_WORKER
+    if parent_pid is not None:
+        watch_parent(parent_pid)
     _CHANNEL, _IN_WORKER = q.put, True
     if worker_setup is not None:
         worker_setup(*setup_args)

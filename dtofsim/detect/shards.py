@@ -20,6 +20,7 @@ import numpy as np
 
 from ..labels import wrong_value_mask
 from ..mde.base import MDEPrior, relative_from_inverse, sample_at_uv
+from ..shards.lock import directory_lock, refuse_if_locked
 from ..shards.update import check_before_rewrite, shard_paths, update_shard
 from .method import DEFAULT_METHOD, detect_anomalies
 
@@ -88,7 +89,25 @@ def detect_frame(zone_depth: np.ndarray, zone_valid: np.ndarray, zone_uv: np.nda
 def detect_directory(directory: str | Path, prior: MDEPrior | None = None, seed: int = 0, *,
                      write: bool = True, store_prior: bool = False, command: str = "",
                      method: str = DEFAULT_METHOD, **detect_kw: Any) -> Counts:
-    """Detect on every frame of every shard; `prior=None` uses the stored `mde_inv`."""
+    """Detect on every frame of every shard; `prior=None` uses the stored `mde_inv`.
+
+    Holds the directory's lock for the whole run when writing (a second `detect`, or a
+    `generate` still filling the folder, is refused with DirectoryLocked instead of slipping in
+    between shards); with `write=False` it takes no lock but still refuses a folder a live process
+    is writing."""
+    if not write:
+        refuse_if_locked(directory)
+        return _detect_shards(directory, prior, seed, write=write, store_prior=store_prior, command=command,
+                              method=method, **detect_kw)
+    with directory_lock(directory, command):
+        return _detect_shards(directory, prior, seed, write=write, store_prior=store_prior, command=command,
+                              method=method, **detect_kw)
+
+
+def _detect_shards(directory: str | Path, prior: MDEPrior | None = None, seed: int = 0, *,
+                   write: bool = True, store_prior: bool = False, command: str = "",
+                   method: str = DEFAULT_METHOD, **detect_kw: Any) -> Counts:
+    """`detect_directory`'s work, inside its lock."""
     import hdf5plugin  # noqa: F401
 
     from ..mde.store import predict_shard

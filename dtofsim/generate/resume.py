@@ -8,7 +8,15 @@ import os
 from pathlib import Path
 
 from ..diskspace import translate_enospc
-from ..shards.manifest import MANIFEST_NAME, TEMP_GLOB, Manifest, file_sha256, job_id, shard_name
+from ..shards.manifest import (
+    MANIFEST_NAME,
+    MANIFEST_TEMP_GLOB,
+    TEMP_GLOB,
+    Manifest,
+    file_sha256,
+    job_id,
+    shard_name,
+)
 from .shard import _context
 from .spec import GenerateSpec
 
@@ -49,7 +57,8 @@ def _frame_size(spec: GenerateSpec) -> tuple[int, int]:
 def check_resources(spec: GenerateSpec, out: Path, workers: int, resume: bool) -> None:
     """Refuse, before anything is written, a job that cannot fit (dtofsim.generate.resources)."""
     from ..profile import load_profile
-    from .resources import MAX_COMPRESSION, check_disk, check_memory, frame_stored_bytes
+    from ..sources import source_kind
+    from .resources import DEFAULT_SPP, MAX_COMPRESSION, check_disk, check_frame, frame_stored_bytes
 
     profile = load_profile(spec.sensor)
     w, h = _frame_size(spec)
@@ -63,7 +72,9 @@ def check_resources(spec: GenerateSpec, out: Path, workers: int, resume: bool) -
             left = max(0, spec.frames - man.frames_done)
             per_frame, measured = sum(r.bytes for r in man.shards.values()) / man.frames_done, True
     check_disk(out, left, per_frame, measured=measured)
-    check_memory(profile, w, h, min(spec.shard_size, spec.frames), min(workers, spec.num_shards), spec.keep_histogram)
+    renders = source_kind(spec.source)[1].renders
+    check_frame(profile, w, h, processes=min(workers, spec.num_shards), shard_frames=min(spec.shard_size, spec.frames),
+                keep_histogram=spec.keep_histogram, spp=(spec.spp or DEFAULT_SPP) if renders else None)
 
 
 def prepare(spec: GenerateSpec, out: Path, resume: bool, command: str) -> tuple[Manifest, list[int]]:
@@ -85,8 +96,9 @@ def prepare(spec: GenerateSpec, out: Path, resume: bool, command: str) -> tuple[
         raise ResumeError(f"{out}: holds shard files ({existing[0]}, ...) but no {MANIFEST_NAME}; choose an empty `out_dir`")
     else:
         man = Manifest(job=job, frames_total=spec.frames, shard_size=spec.shard_size)
-    for tmp in out.glob(TEMP_GLOB):  # left by a killed run (we hold the lock); never a finished shard
-        tmp.unlink()
+    for pattern in (TEMP_GLOB, MANIFEST_TEMP_GLOB):  # left by a killed run (we hold the lock); never a finished file
+        for tmp in out.glob(pattern):
+            tmp.unlink()
     todo = []
     for index in range(spec.num_shards):
         name = shard_name(index)

@@ -26,7 +26,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-__all__ = ["LOCK_NAME", "DirectoryLocked", "directory_lock"]
+__all__ = ["LOCK_NAME", "DirectoryLocked", "directory_lock", "lock_holder", "refuse_if_locked"]
 
 LOCK_NAME = ".dtofsim.lock"
 
@@ -143,9 +143,16 @@ def directory_lock(directory: str | Path, command: str = "", *, reentrant: bool 
     if previous and previous.get("pid") is not None:
         print(f"dtofsim: taking over the stale lock {path} of {_describe(previous)}: that process "
               "no longer runs", file=sys.stderr)
-    os.ftruncate(fd, 0)
-    os.lseek(fd, 0, os.SEEK_SET)
-    os.write(fd, _owner_text(command).encode("utf-8"))
+    try:
+        os.ftruncate(fd, 0)
+        os.lseek(fd, 0, os.SEEK_SET)
+        os.write(fd, _owner_text(command).encode("utf-8"))
+    except OSError as err:  # a full disk: leave no lock behind, and say which file could not be written
+        from ..atomic import write_error
+
+        path.unlink(missing_ok=True)
+        os.close(fd)
+        raise write_error(err, path) from err
     _HELD[key] = (fd, 1)
     try:
         yield path
@@ -155,3 +162,41 @@ def directory_lock(directory: str | Path, command: str = "", *, reentrant: bool 
             path.unlink(missing_ok=True)  # while still locked: nobody can lock the old inode after
         finally:
             os.close(fd)
+
+
+def lock_holder(directory: str | Path) -> str | None:
+    """Who holds DIR's lock, as the refusal message describes the owner, or None when nobody alive
+    does (or this process does). Takes nothing and writes nothing: for readers that must not run
+    beside a writer (`dtofsim detect --no-write` on a folder `generate` is still filling)."""
+    d = Path(directory)
+    if _HELD.get(os.path.realpath(d)) is not None:
+        return None
+    path = d / LOCK_NAME
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return None  # no lock file: nobody writes here
+    try:
+        info = _read_owner(fd)
+        if _HAVE_FCNTL:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+            except OSError as err:
+                if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                    return _describe(info)
+                if err.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS):
+                    raise
+            else:
+                return None
+        alive = info.get("host") != socket.gethostname() or _pid_alive(info.get("pid"))
+        return _describe(info) if info and not info.get("unreadable") and alive else None
+    finally:
+        os.close(fd)
+
+
+def refuse_if_locked(directory: str | Path) -> None:
+    """DirectoryLocked naming the owner when a live process holds DIR's lock."""
+    owner = lock_holder(directory)
+    if owner is not None:
+        raise DirectoryLocked(f"{directory}: another process is writing this directory: {owner}; wait for it "
+                              "to finish, or choose another directory")

@@ -49,6 +49,8 @@ def temp_name(index: int) -> str:
 
 TEMP_GLOB = ".shard-*.tmp"
 """Temp files of shard writers and rewriters (any version's naming)."""
+MANIFEST_TEMP_GLOB = f".{MANIFEST_NAME}.*.tmp"
+"""Temp files of a manifest rewrite (`dtofsim.atomic.atomic_write_text`) that a kill interrupted."""
 
 _INT_FIELDS = ("index", "first_frame", "frames", "bytes")
 _SHARD_NAME = re.compile(r"shard-[0-9]{5,7}\.h5")

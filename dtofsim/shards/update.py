@@ -37,6 +37,9 @@ def shard_paths(directory: str | Path) -> list[Path]:
         from .manifest import Manifest
 
         names = sorted(Manifest.load(d).shards)
+        if not names:
+            raise ValueError(f"{d}: the manifest lists no finished shard yet (a `dtofsim generate` still writing "
+                             "there, or one that was interrupted: finish it with --resume)")
         paths = [d / n for n in names]
         missing = [p.name for p in paths if not p.is_file()]
         if missing:
