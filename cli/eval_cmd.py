@@ -3,13 +3,10 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
-from pathlib import Path
 
 import click
 
-from .options import RegistryChoice, detector_methods, library_error
+from .options import RegistryChoice, Seed, detector_methods, library_error
 
 FLAGS = {"detect": "--detect", "prior_mode": "--prior"}
 """The library's parameter names (in its error messages) → this command's options."""
@@ -27,7 +24,7 @@ FLAGS = {"detect": "--detect", "prior_mode": "--prior"}
 @click.option("--no-baselines", is_flag=True, help="Skip the raw / nearest / linear / prior-affine rows.")
 @click.option("--max-items", type=click.IntRange(min=0), default=0, show_default=True, help="Evaluate at most N items (0: all).")
 @click.option("--batch-size", type=click.IntRange(min=1), default=2, show_default=True, help="Samples per forward pass.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the synthetic prior.")
+@click.option("--seed", type=Seed(), default=0, show_default=True, help="Seed of the synthetic prior.")
 @click.option("--device", default="auto", show_default=True,
               help="auto (CUDA when available, else CPU), cpu, cuda or cuda:N.")
 @click.option("--precision", type=click.Choice(["auto", "fp32", "bf16", "fp16"]), default="auto", show_default=True,
@@ -52,10 +49,8 @@ def eval_(checkpoint, shards, detect, detect_method, prior, no_baselines, max_it
         raise library_error(exc, FLAGS) from exc
     click.echo(format_table(results))
     if json_out:
-        path = Path(json_out)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "w") as f:
-            clean = {row: {k: (v if v == v else None) for k, v in m.items()} for row, m in results.items()}
-            json.dump({"checkpoint": str(checkpoint), "shards": str(shards), "results": clean}, f, indent=2)
-        os.replace(tmp, path)
+        from dtofsim.atomic import atomic_write_text
+
+        clean = {row: {k: (v if v == v else None) for k, v in m.items()} for row, m in results.items()}
+        atomic_write_text(json_out, json.dumps({"checkpoint": str(checkpoint), "shards": str(shards), "results": clean},
+                                               indent=2))

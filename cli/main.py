@@ -7,6 +7,9 @@ the commands that need them).
 
 from __future__ import annotations
 
+import os
+from typing import Any
+
 import click
 
 from dtofsim.registry import Registry
@@ -42,6 +45,31 @@ class LazyGroup(click.Group):
         if name not in COMMANDS:
             return None  # click then says "No such command"
         return COMMANDS[name]
+
+    def resolve_command(self, ctx: click.Context, args: list[str]) -> Any:
+        name, cmd, rest = super().resolve_command(ctx, args)
+        ctx.meta["dtofsim.argv"] = list(rest)  # what follows the sub-command, for `invoke`'s messages
+        return name, cmd, rest
+
+    def invoke(self, ctx: click.Context) -> Any:
+        """Run the sub-command; what the machine refuses (a full disk, a read-only or missing
+        path, memory) ends as one line naming the file instead of a traceback. Programming errors
+        keep their traceback; `DTOFSIM_TRACEBACK=1` keeps it for these too."""
+        try:
+            return super().invoke(ctx)
+        except (click.ClickException, click.exceptions.Exit, click.Abort):
+            raise
+        except (OSError, MemoryError) as err:
+            from .options import machine_error
+
+            message = machine_error(err)
+            if message is None or os.environ.get("DTOFSIM_TRACEBACK"):
+                raise
+            name = ctx.invoked_subcommand or "dtofsim"
+            rest = ctx.meta.get("dtofsim.argv", [])
+            if name in COMMANDS and isinstance(COMMANDS[name], click.Group) and rest:  # `shards convert`
+                name += f" {rest[0]}"
+            raise click.ClickException(f"{name}: {message}") from err
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

@@ -3,23 +3,26 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import click
+
+from .options import FiniteFloat, library_error
+
+FLAGS = {"seed": "--seed", "spp": "--spp", "units_to_m": "--units-to-m", "width": "--width", "height": "--height",
+         "resolution": "--width/--height"}
+"""The renderers' parameter names (in their error messages) → this command's options."""
 
 
 def _save_npz(frame, path: Path) -> None:
     import numpy as np
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".npz", dir=path.parent)
-    os.close(fd)
-    np.savez_compressed(tmp, rgb=frame.rgb, depth=frame.depth, intrinsics=frame.intrinsics, albedo=frame.albedo,
-                        normals=frame.normals, material=frame.material, source=np.array(frame.source),
-                        scene=np.array(json.dumps(frame.scene)))
-    os.replace(tmp, path)
+    from dtofsim.atomic import atomic_output
+
+    with atomic_output(path, suffix=".npz") as tmp:
+        np.savez_compressed(tmp, rgb=frame.rgb, depth=frame.depth, intrinsics=frame.intrinsics, albedo=frame.albedo,
+                            normals=frame.normals, material=frame.material, source=np.array(frame.source),
+                            scene=np.array(json.dumps(frame.scene)))
 
 
 def _save_preview(frame, path: Path) -> None:
@@ -33,23 +36,26 @@ def _save_preview(frame, path: Path) -> None:
     normals = ((frame.normals * 0.5 + 0.5) * 255).astype(np.uint8)[..., ::-1]
     material = cv2.applyColorMap((frame.material.astype(np.uint8) * 40), cv2.COLORMAP_JET)
     img = np.concatenate([np.concatenate([frame.rgb[..., ::-1], depth], 1), np.concatenate([normals, material], 1)], 0)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    if not cv2.imwrite(str(tmp), img):
-        raise click.ClickException(f"could not write {path}")
-    os.replace(tmp, path)
+    from dtofsim.atomic import atomic_output
+
+    ok, png = cv2.imencode(".png", img)  # encoded in memory: cv2.imwrite says only False on a full disk
+    if not ok:
+        raise click.ClickException(f"could not encode the preview {path}")
+    with atomic_output(path, suffix=".png", size=png.nbytes) as tmp:
+        tmp.write_bytes(png.tobytes())
 
 
 @click.command()
-@click.option("--seed", type=int, default=None, help="Render the procedural room of this seed.")
-@click.option("--scene", "scene_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+@click.option("--seed", type=click.IntRange(0, 2**32 - 1), default=None,
+              help="Render the procedural room of this seed (0 ≤ seed < 2^32, the path tracer's seed).")
+@click.option("--scene", "scene_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="Render this Mitsuba 3 XML scene file instead.")
-@click.option("--width", type=int, default=640, show_default=True, help="Image width, pixels.")
-@click.option("--height", type=int, default=480, show_default=True, help="Image height, pixels.")
-@click.option("--spp", type=int, default=16, show_default=True, help="Path-tracing samples per pixel.")
-@click.option("--units-to-m", type=float, default=1.0, show_default=True,
+@click.option("--width", type=click.IntRange(min=1), default=640, show_default=True, help="Image width, pixels.")
+@click.option("--height", type=click.IntRange(min=1), default=480, show_default=True, help="Image height, pixels.")
+@click.option("--spp", type=click.IntRange(min=1), default=16, show_default=True, help="Path-tracing samples per pixel.")
+@click.option("--units-to-m", type=FiniteFloat(min=0, min_open=True), default=1.0, show_default=True,
               help="Scene units in metres (0.001 for the mitsuba-data Cornell box).")
-@click.option("--out", type=click.Path(path_type=Path), default=Path("render"), show_default=True,
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), default=Path("render"), show_default=True,
               help="Output stem: writes STEM.png (RGB | depth / normals | material) and STEM.npz (the Frame).")
 def render(seed, scene_path, width, height, spp, units_to_m, out) -> None:
     """Render a procedural seed or a scene file to a preview PNG and an .npz Frame."""
@@ -66,9 +72,10 @@ def render(seed, scene_path, width, height, spp, units_to_m, out) -> None:
         else:
             frame = renderers.render_scene(scene_path, width=width, height=height, spp=spp, units_to_m=units_to_m)
     except (ValueError, FileNotFoundError) as exc:
-        raise click.ClickException(str(exc)) from exc
+        raise library_error(exc, FLAGS) from exc
     _save_npz(frame, out.with_suffix(".npz"))
     _save_preview(frame, out.with_suffix(".png"))
     d = frame.depth[frame.depth > 0]
-    click.echo(f"{frame.source}: {width}x{height}, depth {d.min():.2f}-{d.max():.2f} m -> "
+    depth = f"depth {d.min():.2f}-{d.max():.2f} m" if d.size else "no surface in view"
+    click.echo(f"{frame.source}: {width}x{height}, {depth} -> "
                f"{out.with_suffix('.png')}, {out.with_suffix('.npz')}")

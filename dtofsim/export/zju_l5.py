@@ -74,7 +74,7 @@ def parse_split(text: str | None) -> dict[str, float]:
     """`train=0.9` or `train=0.8,val=0.1,test=0.1` → {name: fraction}; what is left goes to "test".
 
     "train" and "test" are always present (the loaders ask for them by name)."""
-    text = text or "train=0.9"
+    text = "train=0.9" if text is None else text  # "" is a bad split, not the default
     out: dict[str, float] = {}
     for part in (p.strip() for p in text.split(",")):
         name, sep, value = part.partition("=")
@@ -173,13 +173,20 @@ def frame_arrays(rec: dict[str, Any], profile: SensorProfile) -> dict[str, np.nd
 
 
 def _write_h5(path: Path, arrays: dict[str, np.ndarray], attrs: dict[str, Any]) -> None:
-    with atomic_output(path, suffix=".h5") as tmp, h5py.File(tmp, "w", libver=LIBVER, track_order=True) as h:
+    """Build the frame's file in memory (HDF5's core driver, as the shard writer does) and write
+    the finished image atomically: HDF5 never meets a full disk, which it reports badly."""
+    with h5py.File(f"{path.name}.{id(arrays)}", "w", driver="core", backing_store=False, libver=LIBVER,
+                   track_order=True) as h:
         for name in ("rgb", "depth", "hist_data", "fr", "mask"):
             big = arrays[name].size > 1024
             h.create_dataset(name, data=arrays[name], track_times=False,
                              **({"compression": "gzip", "compression_opts": 4, "shuffle": True} if big else {}))
         for key, value in attrs.items():
             h.attrs[key] = value
+        h.flush()
+        image = h.id.get_file_image()
+    with atomic_output(path, suffix=".h5", size=len(image)) as tmp:
+        tmp.write_bytes(image)
 
 
 def _k4(k: np.ndarray) -> dict[str, float]:

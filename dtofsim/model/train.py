@@ -34,7 +34,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from .. import metrics as M
-from ..atomic import atomic_write_text
+from ..atomic import append_line, atomic_write_text
 from .checkpoint import load_checkpoint, save_checkpoint
 from .configs import get_config
 from .device import PRECISIONS, autocast, autocast_dtype, resolve_device
@@ -240,12 +240,16 @@ class Trainer:
             if key in saved and saved[key] != getattr(self.cfg, key):
                 raise ValueError(f"resume=True: {path}: train setting {key}={saved[key]!r} in the checkpoint, "
                                  f"{getattr(self.cfg, key)!r} now; resume with the same settings")
-        self.model.load_state_dict(state["model"])
-        self.opt.load_state_dict(state["optimizer"])
-        self.sched.load_state_dict(state["scheduler"])
-        if state.get("scaler"):
-            self.scaler.load_state_dict(state["scaler"])
-        self.step = int(state["step"])
+        try:
+            self.model.load_state_dict(state["model"])
+            self.opt.load_state_dict(state["optimizer"])
+            self.sched.load_state_dict(state["scheduler"])
+            if state.get("scaler"):
+                self.scaler.load_state_dict(state["scaler"])
+            self.step = int(state["step"])
+        except (RuntimeError, KeyError, TypeError, ValueError) as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ValueError(f"resume=True: {path}: does not fit this run's model and optimiser ({first})") from exc
         self.best = float(state.get("best_val_rmse", math.inf))
 
     def _state(self) -> dict[str, Any]:
@@ -257,8 +261,7 @@ class Trainer:
         }
 
     def _log(self, record: dict[str, Any]) -> None:
-        with open(self.out / "metrics.jsonl", "a") as f:
-            f.write(json.dumps(record) + "\n")
+        append_line(self.out / "metrics.jsonl", json.dumps(record))
 
     def _validate(self) -> dict[str, float] | None:
         if self.val_set is None:
