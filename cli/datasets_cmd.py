@@ -5,6 +5,8 @@ from __future__ import annotations
 import click
 import numpy as np
 
+from .options import frame_index
+
 _FILE_OPT = click.option(
     "--datasets-file",
     "datasets_file",
@@ -45,7 +47,7 @@ def list_(datasets_file: str | None) -> None:
 
 @datasets.command("show")
 @click.argument("name")
-@click.option("--index", "-i", type=int, default=0, show_default=True, help="item to load and summarise (negative counts from the end).")
+@click.option("--index", "-i", type=frame_index(negative=True), default=0, show_default=True, help="item to load and summarise (negative counts from the end).")
 @click.option("--no-load", is_flag=True, help="only print the entry and the item count; read no sample.")
 @_FILE_OPT
 def show(name: str, index: int, no_load: bool, datasets_file: str | None) -> None:

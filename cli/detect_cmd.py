@@ -7,7 +7,7 @@ import sys
 
 import click
 
-from .options import RegistryChoice, detector_methods, library_error, mde_priors
+from .options import FiniteFloat, RegistryChoice, Seed, detector_methods, library_error, mde_priors
 
 
 @click.command("detect")
@@ -16,14 +16,14 @@ from .options import RegistryChoice, detector_methods, library_error, mde_priors
               show_default=True, help="MDE prior: the shards' own mde_inv, the synthetic stand-in, or Depth Anything V2.")
 @click.option("--mde-model", default="small", show_default=True,
               help="Depth Anything V2: small/base/large, a hub id, or a local directory with config.json + model.safetensors.")
-@click.option("--strength", type=float, default=1.0, show_default=True, help="Synthetic prior: error strength (0 = exact up to scale).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Root seed of the synthetic prior (per frame: SeedSequence([seed, frame_index])).")
+@click.option("--strength", type=FiniteFloat(min=0), default=1.0, show_default=True, help="Synthetic prior: error strength (0 = exact up to scale).")
+@click.option("--seed", type=Seed(), default=0, show_default=True, help="Root seed of the synthetic prior (per frame: SeedSequence([seed, frame_index])).")
 @click.option("--detect-method", "detect_method", type=RegistryChoice(detector_methods), default="robust",
               show_default=True, help="robust: affine-fitted prior, isolated and clustered outliers (docs/DETECTOR.md §6); "
               "depthor++: the paper's §III-C detector exactly.")
 @click.option("--backend", type=click.Choice(["auto", "numba", "numpy", "torch"]), default="auto", show_default=True, help="depthor++: where the region term runs (auto: the fused numba kernel on the CPU).")
 @click.option("--device", default=None, help="torch device for --backend torch and the MDE (default: cuda if available).")
-@click.option("--tol", type=float, default=0.0, show_default=True, help="depthor++: drop kernel weights below tol (each region score moves < tol); 0 = exact.")
+@click.option("--tol", type=FiniteFloat(min=0), default=0.0, show_default=True, help="depthor++: drop kernel weights below tol (each region score moves < tol); 0 = exact.")
 @click.option("--write/--no-write", default=True, show_default=True, help="Store masks as zone_anomaly in each shard.")
 @click.option("--store-prior", is_flag=True, help="Also store a computed prior as mde_inv.")
 def detect(directory, prior, mde_model, strength, seed, detect_method, backend, device, tol, write, store_prior):

@@ -11,13 +11,15 @@ import click
 from click.core import ParameterSource
 
 from .options import (
+    Components,
+    FiniteFloat,
     RegistryChoice,
+    Resolution,
+    Seed,
     compressions,
     engines,
     flag_message,
     library_error,
-    parse_components,
-    parse_resolution,
 )
 
 VIEW_MODES = ("fixed", "jitter", "random")
@@ -51,17 +53,49 @@ def _merge_config(ctx: click.Context, path: str) -> dict[str, Any]:
         if key not in data or ctx.get_parameter_source(name) in (ParameterSource.COMMANDLINE, ParameterSource.ENVIRONMENT):
             continue
         raw = data[key]
+        expected = _toml_type_error(param, raw)
+        if expected is not None:
+            raise click.UsageError(f"{path}: key {key!r} must be {expected}, got {_show(raw)}")
         if key == "resolution" and isinstance(raw, list):
             raw = "x".join(str(v) for v in raw)
         elif key == "components" and isinstance(raw, list):
             raw = ",".join(str(v) for v in raw) or "none"
-        if param.is_flag and not isinstance(raw, bool):
-            raise click.UsageError(f"{path}: key {key!r} must be true or false, got {raw!r}")
         try:
             values[name] = param.process_value(ctx, raw)
         except click.BadParameter as exc:
             raise click.UsageError(f"{path}: key {key!r}: {exc.message}") from exc
     return values
+
+
+def _show(raw: Any) -> str:
+    """A job-file value as TOML would spell it, with its type (`"2"` is a string, `2.5` a float)."""
+    kind = {bool: "a boolean", int: "an integer", float: "a number", str: "a string", list: "a list"}.get(type(raw))
+    text = repr(raw) if not isinstance(raw, bool) else str(raw).lower()
+    return f"{text[:200]} ({kind or type(raw).__name__})"
+
+
+def _toml_type_error(param: click.Parameter, raw: Any) -> str | None:
+    """What a job-file value must be when `raw` has the wrong TOML type for `param`, else None.
+
+    A job file holds typed values: `frames = "2"`, `frames = 2.5`, `spp = true` or `workers = [1]`
+    are refused, not converted the way a command-line string is (issue 19 §2)."""
+    t = param.type
+    if raw is None:  # JSON null in a manifest's resolved_job: the option was not set
+        return None
+    if getattr(param, "is_flag", False):
+        return None if isinstance(raw, bool) else "true or false"
+    if isinstance(t, Resolution):
+        ok = (isinstance(raw, str) or (isinstance(raw, list) and len(raw) == 2 and
+                                       all(isinstance(v, int) and not isinstance(v, bool) for v in raw)))
+        return None if ok else 'a "WxH" string or a list [W, H] of two integers'
+    if isinstance(t, Components):
+        ok = isinstance(raw, list) and all(isinstance(v, str) for v in raw)
+        return None if ok else 'a list of component names such as ["od", "sr"] ([] for physics only)'
+    if isinstance(t, click.types.IntParamType):
+        return None if isinstance(raw, int) and not isinstance(raw, bool) else "an integer"
+    if isinstance(t, click.types.FloatParamType):
+        return None if isinstance(raw, int | float) and not isinstance(raw, bool) else "a number"
+    return None if isinstance(raw, str) else "a string"
 
 
 def _command_line(ctx: click.Context) -> str:
@@ -91,30 +125,33 @@ def _command_line(ctx: click.Context) -> str:
 @click.option("--sensor", default=None, help="sensor profile: a shipped name (dtofsim sensors list) or a TOML path. [required]")
 @click.option("--source", default=None,
               help="procedural | synthetic | scene:PATH | a dataset name of datasets.toml. [required]")
-@click.option("--frames", type=int, default=None, help="number of frames to generate. [required]")
-@click.option("--seed", type=int, default=None, help="root seed; frame i uses SeedSequence([seed, i]). [required]")
+@click.option("--frames", type=click.IntRange(min=1), default=None, help="number of frames to generate. [required]")
+@click.option("--seed", type=Seed(), default=None, help="root seed; frame i uses SeedSequence([seed, i]). [required]")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="output directory (shards + manifest.json). [required]")
-@click.option("--resolution", callback=parse_resolution, default=None,
+@click.option("--resolution", type=Resolution(), default=None,
               help="WxH of the frames [default: 640x480 for rendered sources, native for datasets].")
-@click.option("--shard-size", type=int, default=32, show_default=True, help="frames per shard file.")
-@click.option("--workers", type=int, default=1, show_default=True, help="parallel processes (local) or CPUs of a local Ray.")
+@click.option("--shard-size", type=click.IntRange(min=1), default=32, show_default=True, help="frames per shard file.")
+@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
+              help="parallel processes (local) or CPUs of a local Ray.")
 @click.option("--engine", type=RegistryChoice(engines), default="local", show_default=True,
               help="local process pool, or one Ray task per shard.")
 @click.option("--address", default=None, help="Ray cluster address (with --engine ray); default starts a local Ray.")
 @click.option("--preset", default=None, help="simulation preset (dtofsim simulate --help lists them) [default: depthor++].")
-@click.option("--components", callback=parse_components, default=None,
+@click.option("--components", type=Components(), default=None,
               help="realism components on top of physics, e.g. od,sr,ce,ra ('none' for physics only); excludes --preset.")
-@click.option("--datasets-file", type=click.Path(dir_okay=False), default=None, help="datasets TOML for dataset sources.")
+@click.option("--datasets-file", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="datasets TOML for dataset sources.")
 @click.option("--resume", is_flag=True, help="finish an interrupted job in --out: keep verified shards, redo the rest.")
 @click.option("--compression", type=RegistryChoice(compressions),
               default="blosc-lz4", show_default=True, help="HDF5 filter for image-sized datasets.")
 @click.option("--no-histogram", is_flag=True, help="do not store per-zone histograms (zone_hist).")
-@click.option("--spp", type=int, default=None, help="samples per pixel for rendered sources [default: the renderer's].")
+@click.option("--spp", type=click.IntRange(min=1), default=None,
+              help="samples per pixel for rendered sources [default: the renderer's].")
 @click.option("--views", type=click.Choice(VIEW_MODES), default="fixed", show_default=True,
               help="camera of scene:PATH frames: fixed = the scene's own camera; jitter = near it; random = anywhere "
                    "inside the scene's bounds, looking at geometry, clear of surfaces; seeded per frame.")
-@click.option("--units-to-m", type=float, default=1.0, show_default=True,
+@click.option("--units-to-m", type=FiniteFloat(min=0, min_open=True), default=1.0, show_default=True,
               help="scene:PATH units in metres (0.001 for the mitsuba-data Cornell box, in millimetres).")
 @click.option("--quiet", "-q", is_flag=True, help="no progress output.")
 def generate(config, sensor, source, frames, seed, out_dir, resolution, shard_size, workers, engine, address, preset,
@@ -151,7 +188,7 @@ def generate(config, sensor, source, frames, seed, out_dir, resolution, shard_si
     try:
         spec = GenerateSpec(
             sensor=sensor, source=source, frames=frames, seed=seed, shard_size=shard_size, resolution=resolution,
-            preset=preset or "depthor++", components=components, datasets_file=datasets_file,
+            preset="depthor++" if preset is None else preset, components=components, datasets_file=datasets_file,
             compression=compression, keep_histogram=not no_histogram, spp=spp, views=views, units_to_m=units_to_m,
         )
         job = resolved_job(values)

@@ -4,6 +4,7 @@ translation of library errors into the commands' flags."""
 from __future__ import annotations
 
 import functools
+import math
 import re
 from collections.abc import Callable, Iterable, Mapping
 
@@ -73,7 +74,7 @@ def flag_message(exc: BaseException, flags: Mapping[str, str]) -> str:
     parameter names to the command's options (`{"zones": "--zones"}`); the result reads as if the
     library had named flags: `--zones /x.csv: no such file`, `pass --resume`, `e.g. --prior synthetic`.
     """
-    text = str(exc)
+    text = str(exc.args[0]) if isinstance(exc, KeyError) and len(exc.args) == 1 else str(exc)  # no quotes
     for name, flag in flags.items():
         n = re.escape(name)
         text = re.sub(rf"^{n}(?=[\s:])", flag, text)
@@ -90,8 +91,110 @@ def _as_flag(flag: str, match: re.Match[str]) -> str:
 
 
 def library_error(exc: BaseException, flags: Mapping[str, str]) -> click.ClickException:
-    """`click.ClickException` (exit status 1) with `flag_message(exc, flags)`."""
-    return click.ClickException(flag_message(exc, flags))
+    """`click.ClickException` (exit status 1) with `flag_message(exc, flags)` (an error of the
+    machine, a full disk or a read-only file, in `machine_error`'s words)."""
+    text = machine_error(exc) if isinstance(exc, OSError | MemoryError) else None
+    return click.ClickException(text if text is not None else flag_message(exc, flags))
+
+
+def machine_error(err: BaseException) -> str | None:
+    """One line for an error of the machine rather than of dtofsim, or None for anything else.
+
+    A full disk is `DiskFullError`'s own message; an OSError that names its file (read-only file
+    system, permission, missing folder) is "FILE: reason"; MemoryError says how much was asked."""
+    from dtofsim.atomic import WriteError
+    from dtofsim.diskspace import DiskFullError, is_enospc
+
+    if isinstance(err, DiskFullError | WriteError):
+        return str(err)
+    if isinstance(err, MemoryError):
+        detail = str(err) or "an allocation failed"
+        return (f"out of memory ({detail}); the input or the sizes asked for are larger than this machine "
+                "can hold")
+    if isinstance(err, OSError) and err.errno is not None:
+        if is_enospc(err):
+            return f"no space left on the device while writing {err.filename or 'a file'} ({err.strerror})"
+        if err.filename is not None:
+            where = f"{err.filename} -> {err.filename2}" if err.filename2 else str(err.filename)
+            return f"{where}: {err.strerror or err}"
+    return None
+
+
+
+class FiniteFloat(click.FloatRange):
+    """A float option that refuses NaN and ±inf (click's FLOAT and FloatRange accept both: every
+    comparison with NaN is false), optionally within a range."""
+
+    name = "float"
+
+    def convert(self, value, param, ctx):  # type: ignore[no-untyped-def]
+        rv = click.FLOAT.convert(value, param, ctx)
+        if not math.isfinite(rv):
+            self.fail(f"expected a finite number, got {value!r}", param, ctx)
+        return super().convert(rv, param, ctx)
+
+
+class Seed(click.IntRange):
+    """A root seed: an integer with 0 ≤ seed < 2^63 (`dtofsim.seeds.SEED_LIMIT`; 0 is a seed)."""
+
+    name = "seed"
+
+    def __init__(self) -> None:
+        from dtofsim.seeds import SEED_LIMIT
+
+        super().__init__(0, SEED_LIMIT - 1)
+
+    def convert(self, value, param, ctx):  # type: ignore[no-untyped-def]
+        try:
+            return super().convert(value, param, ctx)
+        except click.BadParameter:
+            self.fail(f"expected an integer with 0 ≤ seed < 2^63, got {value!r}", param, ctx)
+
+
+def frame_index(negative: bool = False) -> click.IntRange:
+    """A frame index: 0 ≤ i < 2^63 (frame indices are int64 in shards), or −2^63 ≤ i where
+    negative positions count from the end."""
+    from dtofsim.seeds import SEED_LIMIT
+
+    return click.IntRange(-SEED_LIMIT if negative else 0, SEED_LIMIT - 1)
+
+
+class Resolution(click.ParamType):
+    """`WxH` → (width, height) in pixels, both ≥ 1 (the sensor's zone grid and the memory left set
+    the real floor and ceiling: `dtofsim.generate.resources.check_frame`)."""
+
+    name = "WxH"
+
+    def convert(self, value, param, ctx):  # type: ignore[no-untyped-def]
+        if isinstance(value, tuple):
+            return value
+        try:
+            w, h = (int(v) for v in str(value).lower().split("x"))
+        except ValueError:
+            self.fail(f"expected WxH such as 640x480, got {value!r}", param, ctx)
+        if w < 1 or h < 1:
+            self.fail(f"sizes must be positive, got {value!r}", param, ctx)
+        return (w, h)
+
+
+class Components(click.ParamType):
+    """`od,sr` → the realism components in the paper's order; '' or 'none' → () (physics only)."""
+
+    name = "LIST"
+
+    def convert(self, value, param, ctx):  # type: ignore[no-untyped-def]
+        from dtofsim.sim.presets import all_components
+
+        if isinstance(value, tuple):
+            return value
+        parts = tuple(p.strip() for p in str(value).split(",") if p.strip())
+        if parts in ((), ("none",)):
+            return ()
+        known = all_components()
+        bad = [p for p in parts if p not in known]
+        if bad:
+            self.fail(f"unknown component(s) {bad}; choose from {','.join(known)} (or 'none')", param, ctx)
+        return tuple(c for c in known if c in parts)
 
 
 def parse_resolution(ctx: click.Context | None, param: click.Parameter | None,
@@ -99,28 +202,13 @@ def parse_resolution(ctx: click.Context | None, param: click.Parameter | None,
     """`--resolution WxH` → (width, height) in pixels, both ≥ 1; None when not given."""
     if value is None or value == "":
         return None
-    try:
-        w, h = (int(v) for v in value.lower().split("x"))
-    except ValueError:
-        raise click.BadParameter(f"expected WxH such as 640x480, got {value!r}") from None
-    if w < 1 or h < 1:
-        raise click.BadParameter(f"sizes must be positive, got {value!r}")
-    return (w, h)
+    return Resolution().convert(value, param, ctx)
 
 
 def parse_components(ctx: click.Context | None, param: click.Parameter | None,
                      value: str | None) -> tuple[str, ...] | None:
     """`--components od,sr` → the names in the paper's order; '' or 'none' → () (physics only);
     None when not given (the preset's own components)."""
-    from dtofsim.sim.presets import all_components
-
     if value is None:
         return None
-    parts = tuple(p.strip() for p in value.split(",") if p.strip())
-    if parts in ((), ("none",)):
-        return ()
-    known = all_components()
-    bad = [p for p in parts if p not in known]
-    if bad:
-        raise click.BadParameter(f"unknown component(s) {bad}; choose from {','.join(known)} (or 'none')")
-    return tuple(c for c in known if c in parts)
+    return Components().convert(value, param, ctx)

@@ -14,13 +14,39 @@ FLAGS = {"zones": "--zones", "rgb": "--rgb", "rgb_shape": "--rgb", "index": "--i
 def _intrinsics(text: str | None):
     if text is None:
         return None
+    import math
+
     from dtofsim.frame import intrinsics_matrix
 
     try:
         fx, fy, cx, cy = (float(v) for v in text.split(","))
     except ValueError:
         raise click.BadParameter(f"expected FX,FY,CX,CY in pixels, got {text!r}", param_hint="--intrinsics") from None
+    if not all(math.isfinite(v) for v in (fx, fy, cx, cy)) or fx <= 0 or fy <= 0:
+        raise click.BadParameter(f"expected finite FX,FY,CX,CY with FX, FY > 0 pixels, got {text!r}",
+                                 param_hint="--intrinsics")
     return intrinsics_matrix(fx, fy, cx, cy)
+
+
+def _mde_inv(path: str, shape: tuple[int, int], model) -> object:
+    """The `--mde-inv` prior: an (H, W) array of finite inverse depth for a model that uses one."""
+    import numpy as np
+
+    if not model.cfg.use_prior:
+        raise ValueError(f"mde_inv {path}: the checkpoint's model ({model.cfg.name}) was trained without a prior "
+                         "and would ignore it; leave --mde-inv out")
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as exc:
+        raise ValueError(f"mde_inv {path}: not a .npy array ({exc})") from None
+    if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "fiu":
+        raise ValueError(f"mde_inv {path}: expected a numeric .npy array, got {type(arr).__name__}")
+    if arr.shape != shape:
+        raise ValueError(f"mde_inv {path}: shape {arr.shape}, expected the image's (H, W) = {shape}")
+    arr = arr.astype(np.float32)
+    if not np.isfinite(arr).all():
+        raise ValueError(f"mde_inv {path}: {int((~np.isfinite(arr)).sum())} NaN/inf values; the prior must be finite")
+    return arr
 
 
 @click.command("predict")
@@ -71,9 +97,13 @@ def predict(checkpoint, rgb_path, zones_path, index, sensor, intrinsics, mde_inv
             raise ValueError(f"--rgb {rgb_path}: {rgb.shape[1]}x{rgb.shape[0]}, but the zones' pixel positions are in "
                              f"a {zones.rgb.shape[1]}x{zones.rgb.shape[0]} image")
         model, _ = load_model(checkpoint, device)
-        valid = zones.valid & (zones.depth <= profile.range.max_m)
+        valid = zones.valid & np.isfinite(zones.depth) & (zones.depth > 0) & (zones.depth <= profile.range.max_m)
         sparse = sparse_from_zones(zones.depth, valid, zones.uv, rgb.shape[:2])
-        mde_inv = np.load(mde_inv_path).astype(np.float32) if mde_inv_path else None
+        if not (sparse > 0).any():
+            raise ValueError(f"zones {zones_path}: no valid zone lands in the {rgb.shape[1]}x{rgb.shape[0]} image "
+                             f"({int(valid.sum())} of {valid.size} zones valid, {profile.name} range ≤ "
+                             f"{profile.range.max_m:g} m); there is nothing to complete from")
+        mde_inv = _mde_inv(mde_inv_path, rgb.shape[:2], model) if mde_inv_path else None
         pred = complete(model, rgb, sparse, mde_inv, device)
         path = write_depth(out, pred)
     except (ValueError, FileNotFoundError, KeyError, IndexError, OSError) as exc:
@@ -103,4 +133,7 @@ def _shard_profile(path):
             break
         if "profile_toml" in attrs:
             return profile_from_toml_text(attrs["profile_toml"], f"{f}:profile_toml")
-    raise ValueError(f"--zones {path}: pass --sensor (only shards carry their own profile)")
+    if path.is_dir() and not (path / MANIFEST_NAME).is_file() and not (path / "state_ToF.csv").is_file():
+        raise ValueError(f"--zones {path}: a folder that is neither a shard directory (no {MANIFEST_NAME}) nor an "
+                         "ETH Matrix-ToF flight (no state_ToF.csv); give a zones file, a shard folder or a flight")
+    raise ValueError(f"--zones {path}: carries no sensor profile (only shards do): pass --sensor NAME or a .toml")

@@ -9,7 +9,7 @@ import click
 
 from dtofsim.profile import ProfileError, field_table, list_profiles, load_profile
 
-from .options import RegistryChoice, capture_formats, library_error
+from .options import FiniteFloat, RegistryChoice, capture_formats, library_error
 
 
 def _table(rows: Sequence[tuple[str, ...]], header: tuple[str, ...]) -> str:
@@ -57,9 +57,23 @@ def show(name: str) -> None:
 @sensors.command("check")
 @click.argument("path", type=click.Path(dir_okay=False))
 def check(path: str) -> None:
-    """Validate a profile file; exit non-zero with the file, field and expectation if malformed."""
+    """Validate a profile file; exit non-zero with the file, field and expectation if malformed,
+    or when one frame at the profile's own camera size cannot be simulated on this machine (the
+    limits `simulate` and `generate` apply)."""
+    from dtofsim.generate.resources import ResourceError, available_memory, check_frame, frame_memory_bytes
+
     p = _load(path)
-    click.echo(f"ok: {p.name} ({p.rows}×{p.cols} zones, {p.range.max_m:g} m)")
+    w, h = p.camera.width, p.camera.height
+    try:
+        check_frame(p, w, h)
+    except ResourceError as exc:
+        raise click.ClickException(f"{path}: at its camera size (camera.width × camera.height = {w}x{h}): "
+                                   f"{exc}") from None
+    avail = available_memory()
+    need = frame_memory_bytes(p, w, h)
+    room = f" of {avail / 1e6:,.0f} MB available" if avail is not None else ""
+    click.echo(f"ok: {p.name} ({p.rows}×{p.cols} zones, {p.range.max_m:g} m); one {w}x{h} frame needs about "
+               f"{need / 1e6:,.0f} MB{room}")
 
 
 @sensors.command("fit")
@@ -72,7 +86,7 @@ def check(path: str) -> None:
               help="Capture format: an ETH Matrix-ToF flight folder, ZJU-L5 .h5 frames, a plain .csv/.npz "
               "table (README, 'A new sensor'), or per-zone histograms of a plane at known distances, ams TMF882x "
               "JSON (fits the histogram physics, docs/PROFILES.md §4); guessed from the first capture when omitted.")
-@click.option("--target-reflectance", type=click.FloatRange(0.0, 1.0, min_open=True), default=0.45, show_default=True,
+@click.option("--target-reflectance", type=FiniteFloat(0.0, 1.0, min_open=True), default=0.45, show_default=True,
               help="Reflectance of the target in the captures (ETH wooden panel ≈ 0.45); sets the photon budget.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="Also write a PNG of valid fraction, σ and bias against range, real and simulated (histogram "

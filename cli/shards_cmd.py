@@ -34,8 +34,10 @@ def verify(directory: str, quick: bool, as_json: bool) -> None:
             click.echo(f"warning: {warning}", err=True)
         for problem in report.problems:
             click.echo(str(problem))
-        verdict = "ok" if report.ok else f"{len(report.problems)} problem(s)"
-        click.echo(f"{directory}: {report.checked} shard(s) checked, {verdict}")
+        if not report.ok:  # the verdict as the one-line error every command ends with (exit 1)
+            raise click.ClickException(f"{directory}: {report.checked} shard(s) checked, "
+                                       f"{len(report.problems)} problem(s)")
+        click.echo(f"{directory}: {report.checked} shard(s) checked, ok")
     if not report.ok:
         raise SystemExit(1)
 
@@ -44,15 +46,21 @@ def verify(directory: str, quick: bool, as_json: bool) -> None:
 @click.argument("directory", type=click.Path(exists=True, file_okay=False))
 @click.option("--json", "as_json", is_flag=True, help="print the summary as JSON.")
 def info(directory: str, as_json: bool) -> None:
-    """Summarise DIRECTORY: frames, sensor, preset, sizes and per-frame shapes."""
+    """Summarise DIRECTORY: frames, sensor, preset, sizes and per-frame shapes.
+
+    Counts the frames of the listed shards that exist, have their recorded size and open as this
+    job's shards; exits 1 naming the others (`shards verify` also checks every checksum)."""
     from dtofsim.shards.integrity import info as run_info
 
     try:
         summary = run_info(directory)
     except (FileNotFoundError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
+    problems = summary["problems"]
     if as_json:
         click.echo(json.dumps(summary, indent=2))
+        if problems:
+            raise SystemExit(1)
         return
     mb = summary["bytes"] / 1e6
     click.echo(f"{summary['directory']}: {summary['frames_done']}/{summary['frames_total']} frames in "
@@ -64,6 +72,12 @@ def info(directory: str, as_json: bool) -> None:
     click.echo(f"  {mb:.1f} MB ({summary['compression']})" + (f", {per / 1e3:.0f} kB/frame" if per else ""))
     for name, d in summary.get("datasets", {}).items():
         click.echo(f"  {name:<13} {d['dtype']:<8} {tuple(d['shape_per_frame'])}")
+    click.echo(f"  checked: {summary['checked']}")
+    if problems:
+        for problem in problems:
+            click.echo(f"  {problem}")
+        raise click.ClickException(f"{directory}: {len(problems)} listed shard(s) not counted: "
+                                   + "; ".join(problems[:3]) + ("; ..." if len(problems) > 3 else ""))
 
 
 @shards.command()

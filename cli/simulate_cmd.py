@@ -13,24 +13,25 @@ from dtofsim.atomic import atomic_output
 from dtofsim.labels import LABELS
 from dtofsim.sim.simulate import PRESETS
 
-from .options import library_error, parse_components, parse_resolution
+from .options import Components, FiniteFloat, Resolution, Seed, frame_index, library_error
 
 
 @click.command()
 @click.option("--sensor", required=True, help="sensor profile: a shipped name (dtofsim sensors list) or a TOML path.")
 @click.option("--source", default="synthetic", show_default=True,
               help="procedural, synthetic, scene:PATH or a dataset name from datasets.toml.")
-@click.option("--index", type=int, default=0, show_default=True, help="frame index within the source.")
-@click.option("--seed", type=int, default=0, show_default=True, help="root seed (0 is a seed).")
+@click.option("--index", type=frame_index(), default=0, show_default=True, help="frame index within the source.")
+@click.option("--seed", type=Seed(), default=0, show_default=True, help="root seed (0 is a seed).")
 @click.option("--preset", type=click.Choice(sorted(PRESETS)), default="depthor++", show_default=True,
               help="simulation preset: " + "; ".join(f"{k}: {v.doc}" for k, v in PRESETS.items()))
-@click.option("--components", callback=parse_components, default=None,
+@click.option("--components", type=Components(), default=None,
               help="comma list of realism components on top of the preset (od,sr,ce,ra); empty string for none.")
-@click.option("--resolution", callback=parse_resolution, default=None, help="WxH of the RGB frame [default: the source's].")
-@click.option("--datasets-file", type=click.Path(dir_okay=False), default=None, help="datasets TOML for dataset sources.")
+@click.option("--resolution", type=Resolution(), default=None, help="WxH of the RGB frame [default: the source's].")
+@click.option("--datasets-file", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="datasets TOML for dataset sources.")
 @click.option("--out", type=click.Path(dir_okay=False), default=None, help="write the Measurement and Frame arrays to this .npz.")
 @click.option("--preview", type=click.Path(dir_okay=False), default=None, help="write a preview panel PNG.")
-@click.option("--units-to-m", type=float, default=1.0, show_default=True,
+@click.option("--units-to-m", type=FiniteFloat(min=0, min_open=True), default=1.0, show_default=True,
               help="scene:PATH units in metres (0.001 for the mitsuba-data Cornell box, in millimetres).")
 @click.option("--views", type=click.Choice(["fixed", "jitter", "random"]), default="fixed", show_default=True,
               help="camera of a scene:PATH frame: the scene's own, near it, or random inside the scene "
@@ -41,18 +42,27 @@ def simulate(sensor: str, source: str, index: int, seed: int, preset: str, compo
     """Simulate one frame and print what the zones returned, by label."""
     import dtofsim
     from dtofsim.generate.plausibility import implausible
-    from dtofsim.sources import open_source
+    from dtofsim.generate.resources import DEFAULT_SPP, check_frame
+    from dtofsim.sources import open_source, source_kind
 
+    flags = {"source": "--source", "views": "--views", "units_to_m": "--units-to-m", "index": "--index",
+             "resolution": "--resolution"}
     try:
         profile = dtofsim.load_profile(sensor)
-        if not units_to_m > 0:
-            raise ValueError(f"--units-to-m: expected a positive number of metres per scene unit, got {units_to_m!r}")
         src = open_source(source, root_seed=seed, resolution=resolution, datasets_file=datasets_file, views=views,
                           units_to_m=units_to_m)
+        if src.length is not None and index >= src.length:
+            raise ValueError(f"index {index}: source {source!r} has {src.length} frames")
+        size = getattr(src, "resolution", None)  # known before rendering: refuse what cannot fit first
+        spp = DEFAULT_SPP if source_kind(source)[1].renders else None
+        if size is not None:
+            check_frame(profile, *size, spp=spp)
         frame, _ = src.frame(index)
+        if size is None:
+            check_frame(profile, frame.width, frame.height)
         m = dtofsim.simulate(frame, profile, seed=seed, sample_id=index, preset=preset, components=components)
     except (ValueError, FileNotFoundError) as exc:
-        raise library_error(exc, {"source": "--source", "views": "--views", "units_to_m": "--units-to-m"}) from None
+        raise library_error(exc, flags) from None
     click.echo(m.config)
     why = implausible(frame, m, profile)
     if why is not None:

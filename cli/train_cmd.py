@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .options import library_error
+from .options import FiniteFloat, Seed, library_error
 
 
 @click.command("train")
@@ -15,10 +15,10 @@ from .options import library_error
               help="Model size.")
 @click.option("--steps", type=click.IntRange(min=1), default=1000, show_default=True, help="Optimisation steps (OneCycle length).")
 @click.option("--batch-size", type=click.IntRange(min=1), default=4, show_default=True, help="Samples per step (paper: 12).")
-@click.option("--lr", "max_lr", type=float, default=3e-4, show_default=True, help="OneCycle maximum learning rate.")
+@click.option("--lr", "max_lr", type=FiniteFloat(min=0, min_open=True), default=3e-4, show_default=True, help="OneCycle maximum learning rate.")
 @click.option("--prior", type=click.Choice(["none", "shard", "synthetic"]), default="shard", show_default=True,
               help="MDE prior: none (no-prior model), shard (stored mde_inv) or synthetic (dtofsim.mde from GT).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Root seed (weights and sample order).")
+@click.option("--seed", type=Seed(), default=0, show_default=True, help="Root seed (weights and sample order).")
 @click.option("--val-every", type=click.IntRange(min=0), default=500, show_default=True, help="Validate every N steps (0: only at the end).")
 @click.option("--ckpt-every", type=click.IntRange(min=0), default=500, show_default=True, help="Write last.pt every N steps.")
 @click.option("--val-max-items", type=click.IntRange(min=0), default=0, show_default=True, help="Validate on at most N items (0: all).")

@@ -11,7 +11,6 @@ import dataclasses
 import functools
 import hashlib
 import math
-import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
@@ -22,6 +21,8 @@ import numpy as np
 
 from .fields import ProfileError, spec
 from .registry import Registry
+from .tomlfile import parse_toml
+from .tomlfile import read_toml_text as _read_toml_text
 
 __all__ = [
     "REALISM_TABLES",
@@ -37,6 +38,8 @@ __all__ = [
 ]
 
 SPEED_OF_LIGHT_M_S = 299_792_458.0
+MAX_TEXT_CHARS = 65536
+"""Longest text field of a profile (description, reference); `name` is one line of ≤ 128."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -251,7 +254,7 @@ class Camera:
 class SensorProfile:
     """A validated dToF sensor description (see `sensors/*.toml`)."""
 
-    name: str = spec("-", "profile name, as used by `load_profile`")
+    name: str = spec("-", "profile name, as used by `load_profile` (one line, at most 128 characters)", lo=1, hi=128)
     description: str = spec("-", "one line: what the sensor is")
     zones: Zones = field(default_factory=Zones)
     extrinsics: Extrinsics = field(default_factory=Extrinsics)
@@ -317,6 +320,12 @@ def _check_scalar(where: str, name: str, value: Any, typ: Any, meta: Mapping[str
     if typ is str:
         if not isinstance(value, str):
             raise ProfileError(f"{where}: field '{name}': expected {expected}, got {value!r}")
+        limit = int(meta.get("hi") or MAX_TEXT_CHARS)
+        if len(value) > limit:
+            raise ProfileError(f"{where}: field '{name}': expected at most {limit} characters, got {len(value):,} "
+                               f"({value[:40]!r}…)")
+        if meta.get("lo") == 1 and (not value.strip() or not value.isprintable()):
+            raise ProfileError(f"{where}: field '{name}': expected one line of printable text, got {value[:80]!r}")
         if meta.get("choices") and value not in meta["choices"]:
             raise ProfileError(f"{where}: field '{name}': expected one of {list(meta['choices'])}, got {value!r}")
         return value
@@ -402,10 +411,7 @@ def _cross_check(p: SensorProfile, where: str) -> None:
 
 def profile_from_toml_text(text: str, where: str = "<text>") -> SensorProfile:
     """Parse and validate a profile from TOML text; `where` names the source in errors."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ProfileError(f"{where}: not valid TOML: {exc}") from None
+    data = parse_toml(text, where, ProfileError)
     prof = _build(SensorProfile, data, where, "")
     _cross_check(prof, where)
     return dataclasses.replace(prof, toml_text=text, path=where)
@@ -424,27 +430,16 @@ def list_profiles() -> list[str]:
 def read_toml_text(path: Path) -> str:
     """A profile file's text: UTF-8 (a UTF-8 BOM is dropped); anything else is a ProfileError
     naming the file, never a UnicodeDecodeError (TOML files are UTF-8, toml.io §Spec)."""
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ProfileError(f"{path}: cannot be read ({exc.strerror})") from None
-    if raw[:2] in (b"\xff\xfe", b"\xfe\xff"):
-        raise ProfileError(f"{path}: is UTF-16 encoded; save the profile as UTF-8 (TOML files are UTF-8)")
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ProfileError(f"{path}: not a text file in UTF-8 (byte {exc.start} is 0x{raw[exc.start]:02x}); "
-                           "a sensor profile is a UTF-8 TOML file") from None
-    if "\x00" in text:
-        raise ProfileError(f"{path}: contains NUL bytes (a binary file, or UTF-16 without a byte-order mark); "
-                           "a sensor profile is a UTF-8 TOML file")
-    return text
+    return _read_toml_text(path, "a sensor profile", ProfileError)
 
 
 def load_profile(name_or_path: str | Path) -> SensorProfile:
     """Load a shipped profile by name (`"vl53l5cx"`) or any profile by path (`"my.toml"`)."""
     s = str(name_or_path)
     shipped = _shipped()
+    if not s.strip():  # Path("") is ".", an existing folder: say what was given instead
+        raise ProfileError(f"sensor profile {s!r}: empty; give a shipped name ({', '.join(sorted(shipped))}) "
+                           "or a .toml path")
     if s in shipped:
         return profile_from_toml_text(shipped[s].read_text(encoding="utf-8"), f"sensors/{s}.toml")
     path = Path(s).expanduser()

@@ -20,8 +20,12 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SIM_STAGES", "SOURCE_STREAM", "TRANSIENT_STREAM", "epoch_seed", "frame_stream_seed",
+__all__ = ["SEED_LIMIT", "SIM_STAGES", "SOURCE_STREAM", "TRANSIENT_STREAM", "epoch_seed", "frame_stream_seed",
            "source_seed", "stage_rng", "transient_seed"]
+
+SEED_LIMIT = 2**63
+"""Root seeds and frame indices are 0 ≤ value < 2^63: they are stored as int64 attributes and
+datasets and fed to SeedSequence (every command's `--seed` and `--index` take this range)."""
 
 SIM_STAGES: dict[str, int] = {"physics": 0, "od": 1, "sr": 2, "ce": 3, "ra": 4, "baseline": 5, "noise": 6}
 """Simulation stage → child index of the sample's SeedSequence. Fixed numbers, not registry

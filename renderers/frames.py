@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from dtofsim.frame import Frame
+from dtofsim.generate.resources import DEFAULT_SPP, check_render
 
 from .aovs import render_buffers, render_rgb
 from .camera import Camera, look_at
@@ -39,7 +40,7 @@ def procedural_camera(desc: dict[str, Any], width: int, height: int) -> Camera:
                   near_clip=1e-3, far_clip=100.0)
 
 
-def procedural_frame(seed: int, width: int = 640, height: int = 480, spp: int = 16, *,
+def procedural_frame(seed: int, width: int = 640, height: int = 480, spp: int = DEFAULT_SPP, *,
                      max_depth: int = 8, variant: str | None = None) -> Frame:
     """A Frame of the procedural room drawn from `seed` (the embedded default source; no files).
 
@@ -48,7 +49,7 @@ def procedural_frame(seed: int, width: int = 640, height: int = 480, spp: int = 
     """
     from .procedural import build_scene, describe_room
 
-    _check_size(width, height, spp)
+    _check_size(width, height, spp, seed)
     use_variant(variant)
     desc = describe_room(seed)
     scene = build_scene(desc)
@@ -57,7 +58,17 @@ def procedural_frame(seed: int, width: int = 640, height: int = 480, spp: int = 
                             source=f"procedural:{seed}", description=desc, max_depth=max_depth)
 
 
-def _check_size(width: int, height: int, spp: int) -> None:
+RENDER_SEED_LIMIT = 2**32
+"""The path tracer's sampler seed is a 32-bit unsigned integer (Mitsuba `render(seed=...)`)."""
+
+
+def _check_size(width: int, height: int, spp: int, seed: int = 0) -> None:
+    """Refuse what Mitsuba cannot render before it starts: sizes below 1, more samples than one
+    pass takes or more image than memory holds (`dtofsim.generate.resources.check_render`), and
+    seeds outside its 32-bit sampler seed."""
     for name, value in (("width", width), ("height", height), ("spp", spp)):
-        if not isinstance(value, (int, np.integer)) or value < 1:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < RENDER_SEED_LIMIT:
+        raise ValueError(f"seed: expected an integer with 0 ≤ seed < 2^32 (the path tracer's seed), got {seed!r}")
+    check_render(int(width), int(height), int(spp))

@@ -16,6 +16,7 @@ spans ≈556 units for a ≈0.56 m box, so pass `units_to_m=0.001` there.
 from __future__ import annotations
 
 import logging
+import math
 import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -23,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from dtofsim.frame import Frame
+from dtofsim.generate.resources import DEFAULT_SPP
 
 from .camera import Camera, camera_from_scene
 from .frames import _check_size, frame_from_scene
@@ -194,10 +196,12 @@ def load_scene_file(path: str | Path, *, drop_emitters: bool = False, extra_xml:
         scene = mi.load_string(prepared.text, parallel=False, optimize=False)  # fixed shape/emitter order: same noise every run
     except Exception as exc:  # Mitsuba raises RuntimeError/Exception with the parser's message
         raise ValueError(f"{path}: Mitsuba could not load the scene ({mi.variant()}): {exc}") from exc
+    if not scene.shapes():
+        raise ValueError(f"{path}: the scene has no shapes: nothing for the camera to see or the sensor to measure")
     return scene, prepared
 
 
-def render_scene(path: str | Path, width: int = 640, height: int = 480, spp: int = 16, *,
+def render_scene(path: str | Path, width: int = 640, height: int = 480, spp: int = DEFAULT_SPP, *,
                  seed: int = 0, units_to_m: float = 1.0, max_depth: int = 8, sensor_index: int = 0,
                  variant: str | None = None, views: str = "fixed", view_seed: int = 0) -> Frame:
     """A Frame of a Mitsuba 3 XML scene at `width`×`height` pixels, seen by its own camera
@@ -206,9 +210,9 @@ def render_scene(path: str | Path, width: int = 640, height: int = 480, spp: int
     `units_to_m` scales the scene's units to metres (see the module docstring). The horizontal
     field of view and the clip planes of the scene's camera are kept; so is its pose when fixed.
     """
-    _check_size(width, height, spp)
-    if not units_to_m > 0:
-        raise ValueError(f"units_to_m must be > 0, got {units_to_m!r}")
+    _check_size(width, height, spp, seed)
+    if not (isinstance(units_to_m, int | float) and math.isfinite(units_to_m) and units_to_m > 0):
+        raise ValueError(f"units_to_m must be a positive finite number, got {units_to_m!r}")
     use_variant(variant)
     scene, prepared = load_scene_file(path)
     camera: Camera = camera_from_scene(scene, width, height, sensor_index=sensor_index)

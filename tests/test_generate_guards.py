@@ -207,7 +207,7 @@ def test_memory_estimate_refuses_huge_frames_and_zone_grids(tmp_path, monkeypatc
     monkeypatch.setattr(resources, "available_memory", lambda: 2 << 30)  # a 2 GiB machine
     with pytest.raises(ResourceError, match=r"512×512 zones"):
         run_generate(GenerateSpec(frames=1, sensor=str(tmp_path / "big.toml"), source="synthetic", seed=0,
-                                  resolution=(64, 48)), out, progress=False, command="c")
+                                  resolution=(512, 512)), out, progress=False, command="c")
     assert not out.exists()
     run_generate(GenerateSpec(frames=1, **SPEC), out, progress=False, command="c")  # 8×8 zones fit in 2 GiB
 

@@ -37,7 +37,6 @@ are compared again after generation).
 from __future__ import annotations
 
 import re
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -242,14 +241,12 @@ def _preset(path: Path, where: str, preset: str, components: tuple[str, ...] | N
 
 def load_config(path: str | Path) -> AblationConfig:
     """Read and validate an ablation TOML file."""
+    from ..tomlfile import read_toml
+
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such ablation config")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from exc
-    return parse_config(data, path)
+    return parse_config(read_toml(path, "an ablation config", ConfigError), path)
 
 
 def parse_config(data: dict[str, Any], path: str | Path = "<config>") -> AblationConfig:

@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 import os
 import sys
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -154,15 +153,16 @@ def _entry(name: str, table: Any, file: Path) -> Entry:
 
 def load_entries(datasets_file: str | os.PathLike | None = None) -> dict[str, Entry]:
     """Parse and validate every entry of the datasets file (see `find_datasets_file`)."""
+    from ..tomlfile import read_toml
+
     file = find_datasets_file(datasets_file).resolve()
-    try:
-        data = tomllib.loads(file.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise DatasetError(f"cannot read datasets file {file}: {exc}") from exc
+    data = read_toml(file, "a datasets file", DatasetError)
     extra = set(data) - {"datasets"}
     if extra:
         raise DatasetError(f"{file}: unknown top-level key(s) {sorted(extra)}; entries go in [datasets.NAME]")
     tables = data.get("datasets", {})
     if not isinstance(tables, dict):
         raise DatasetError(f"{file}: 'datasets' must be a table of [datasets.NAME] entries")
+    if not tables:  # an empty or blank file given by mistake is not silently a registry of nothing
+        raise DatasetError(f"{file}: holds no [datasets.NAME] entry; a datasets file lists at least one dataset")
     return {name: _entry(name, t, file) for name, t in tables.items()}

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import warnings
+import zipfile
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -123,7 +124,9 @@ def _read_vicon(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     try:
         with path.open(newline="") as fh:
             reader = csv.reader(fh)
-            header = next(reader)
+            header = next(reader, None)
+            if header is None:
+                raise LogError(f"{path}: empty: expected the header 'name,timeStamp,posx,posy,posz,…' and Vicon rows")
             if [h.strip() for h in header[:5]] != ["name", "timeStamp", "posx", "posy", "posz"]:
                 raise LogError(f"{path}: expected the header 'name,timeStamp,posx,posy,posz,…', got {','.join(header)!r}")
             for line, row in enumerate(reader, start=2):
@@ -133,7 +136,7 @@ def _read_vicon(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
                     acc[row[0]][int(float(row[1]))].append([float(v) for v in row[2:5]])
                 except (ValueError, IndexError):
                     raise LogError(f"{path}: line {line}: expected name,timeStamp,posx,posy,posz, got {row!r}") from None
-    except OSError as exc:
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise LogError(f"{path}: cannot read the Vicon log: {exc}") from None
     out = {}
     for name, by_t in acc.items():
@@ -297,20 +300,30 @@ def read_csv_log(path: str | Path, rows: int, cols: int) -> ZoneLog:
     cols_: dict[str, np.ndarray] = {}
     try:
         if p.suffix == ".npz":
-            with np.load(p) as z:
+            with np.load(p, allow_pickle=False) as z:
                 cols_ = {k: np.asarray(z[k]) for k in z.files}
         else:
-            with p.open(newline="") as fh:
+            with p.open(newline="", encoding="utf-8") as fh:
                 reader = csv.DictReader(fh)
                 data = list(reader)
-                names = [n.strip() for n in (reader.fieldnames or [])]
-            for name in names:
+                names = {n.strip(): n for n in (reader.fieldnames or [])}
+            for name, raw in names.items():
                 try:
-                    cols_[name] = np.array([float(row[name]) if row[name].strip() != "" else np.nan for row in data])
+                    cols_[name] = np.array([float(row[raw]) if (row[raw] or "").strip() != "" else np.nan
+                                            for row in data])
                 except ValueError:
                     raise LogError(f"{p}: column '{name}' holds a value that is not a number") from None
-    except OSError as exc:
-        raise LogError(f"{p}: cannot read: {exc}") from None
+    except (OSError, ValueError, EOFError, UnicodeDecodeError, csv.Error, zipfile.BadZipFile) as exc:
+        if isinstance(exc, LogError):
+            raise
+        raise LogError(f"{p}: cannot read as a .csv/.npz table of numbers: {exc}") from None
+    try:
+        cols_ = {k: np.asarray(v, np.float64) for k, v in cols_.items()}
+    except (ValueError, TypeError) as exc:
+        raise LogError(f"{p}: every column must hold numbers ({exc})") from None
+    if any(v.ndim != 1 for v in cols_.values()):
+        raise LogError(f"{p}: every column must be one-dimensional, got shapes "
+                       f"{ {k: v.shape for k, v in cols_.items()} }")
     for need in ("frame", "zone", "range_m", "reference_m"):
         if need not in cols_:
             if need == "reference_m":

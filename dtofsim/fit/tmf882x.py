@@ -113,7 +113,7 @@ def read_tmf882x_json(path: str | Path) -> HistogramCapture:
         records = json.loads(p.read_text(encoding="utf-8"))
     except OSError as exc:
         raise LogError(f"{p}: cannot read: {exc.strerror}") from None
-    except (UnicodeDecodeError, ValueError) as exc:
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
         raise LogError(f"{p}: not a TMF882x JSON capture (not JSON: {exc})") from None
     if not isinstance(records, list) or not records:
         raise LogError(f"{p}: not a TMF882x JSON capture: expected a non-empty list of records")

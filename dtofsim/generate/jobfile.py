@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import shlex
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -50,25 +49,24 @@ def load_job_file(path: str | Path, allowed: set[str]) -> dict[str, Any]:
     """The options of a job file (TOML, or a shard directory's manifest.json: its `resolved_job`).
 
     Raises ValueError naming the file (and the key) for unreadable files and unknown keys."""
+    from ..tomlfile import parse_toml, read_toml_text
+
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"path {path}: no such file")
-    text = path.read_bytes().decode("utf-8", errors="replace")
+    text = read_toml_text(path, "a job file (or a manifest.json)")
     if path.suffix == ".json":
         try:
             data = json.loads(text)
-        except json.JSONDecodeError as err:
-            raise ValueError(f"{path}: not valid JSON ({err})") from err
+        except (json.JSONDecodeError, RecursionError) as err:
+            raise ValueError(f"{path}: not valid JSON ({err})") from None
         job = data.get("resolved_job") if isinstance(data, dict) else None
         if not isinstance(job, dict):
             raise ValueError(f"{path}: no 'resolved_job' object (a manifest written by `dtofsim generate` "
                              "from this version on stores it)")
         data = job
     else:
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as err:
-            raise ValueError(f"{path}: not valid TOML ({err})") from err
+        data = parse_toml(text, str(path))
     for key, value in data.items():
         if isinstance(value, dict):
             raise ValueError(f"{path}: key {key!r} is a table; job files hold plain values at the top level")

@@ -13,6 +13,12 @@ Memory: a per-frame working-set model of the renderer, the simulator (per sub-ra
 histogram bin arrays, float64) and the in-memory shard image, times the number of processes
 working at once, against the memory the kernel reports as available. The coefficients are
 upper-end counts of the float64 arrays alive at once; they are an estimate, not a measurement.
+
+The same checks guard every other door that builds frames (issue 19 §2): `dtofsim simulate` and
+`dtofsim sensors check` (`check_frame`: one process, one frame; a profile whose zone grid cannot
+be simulated at its own camera size is refused by `sensors check`, not accepted and then failed
+by `simulate`), and the renderers (`check_render`: Mitsuba renders at most 2^32 samples per pass,
+and its multi-pass split fails unless spp divides evenly, so a larger W·H·spp is refused).
 """
 
 from __future__ import annotations
@@ -22,8 +28,9 @@ from typing import Any
 
 from ..diskspace import device_of, free_bytes
 
-__all__ = ["MAX_COMPRESSION", "ResourceError", "available_memory", "check_disk", "check_memory",
-           "frame_memory_bytes", "frame_stored_bytes"]
+__all__ = ["DEFAULT_SPP", "MAX_COMPRESSION", "RENDER_SAMPLE_LIMIT", "ResourceError", "available_memory", "check_disk",
+           "check_frame", "check_frame_size", "check_memory", "check_render", "frame_memory_bytes",
+           "frame_stored_bytes"]
 
 MAX_COMPRESSION = 16.0
 """No shard of rendered or dataset frames compresses better than this (flat synthetic rooms
@@ -33,6 +40,12 @@ PIXEL_STORED = 3 + 4 + 4 + 6 + 1  # rgb uint8×3, depth, albedo float32, normals
 PIXEL_WORKING = 400  # bytes per pixel while rendering + simulating (AOV float64×8, RGB, copies)
 RAY_WORKING = 160  # bytes per zone sub-ray (direction, hit point, depth, reflectance, weights; float64)
 BIN_WORKING = 48  # bytes per zone histogram bin (expected and drawn counts, float64, + peaks)
+DEFAULT_SPP = 16
+"""The renderers' samples per pixel when none is asked for (`dtofsim.renderers`)."""
+RENDER_SAMPLE_LIMIT = 2**32
+"""Path-tracing samples (W·H·spp) Mitsuba's LLVM/CUDA variants take in one pass; beyond it Mitsuba
+splits the render into passes, which fails unless spp divides evenly ("sample_count should be a
+multiple of samples_per_wavefront"), and any such render would run for days on a CPU."""
 
 
 class ResourceError(ValueError):
@@ -103,3 +116,39 @@ def check_memory(profile: Any, width: int, height: int, shard_frames: int, proce
             f"{z.samples}² rays each, {profile.histogram.bins} bins) and shard_size={shard_frames} needs about "
             f"{_mb(per)} per process × {processes} process(es), but {_mb(avail)} of memory is available: "
             "lower `resolution`, `shard_size` or `workers`, or use a profile with fewer zones")
+
+
+def check_frame_size(profile: Any, width: int, height: int) -> None:
+    """Refuse an RGB frame smaller than the sensor's zone grid: each zone's point must land on a
+    pixel of its own for the sparse map at RGB resolution to hold the zones (1x1 frames used to be
+    written without a word)."""
+    z = profile.zones
+    if int(width) < int(z.cols) or int(height) < int(z.rows):
+        raise ResourceError(f"resolution {width}x{height} is smaller than the {z.rows}×{z.cols} zone grid of sensor "
+                            f"{profile.name!r}: each zone needs a pixel of its own; use at least "
+                            f"{z.cols}x{z.rows} (`resolution`)")
+
+
+def check_render(width: int, height: int, spp: int) -> None:
+    """Refuse a render of more than `RENDER_SAMPLE_LIMIT` samples, or whose image buffers cannot
+    fit in the available memory."""
+    samples = int(width) * int(height) * int(spp)
+    if samples >= RENDER_SAMPLE_LIMIT:
+        raise ResourceError(f"resolution {width}x{height} at spp={spp} is {samples:,} path-tracing samples; "
+                            f"the renderer takes fewer than 2^32 = {RENDER_SAMPLE_LIMIT:,} per frame: lower "
+                            "`spp` or `resolution`")
+    per = int(width) * int(height) * PIXEL_WORKING
+    avail = available_memory()
+    if avail is not None and per > avail:
+        raise ResourceError(f"resolution {width}x{height} needs about {_mb(per)} to render, but {_mb(avail)} of "
+                            "memory is available: lower `resolution`")
+
+
+def check_frame(profile: Any, width: int, height: int, *, processes: int = 1, shard_frames: int = 1,
+                keep_histogram: bool = True, spp: int | None = None) -> None:
+    """Every check of a frame of this size with this profile: the zone grid fits the image, the
+    render (when `spp` is given: a rendering source) and the simulation fit in memory."""
+    check_frame_size(profile, width, height)
+    if spp is not None:
+        check_render(width, height, spp)
+    check_memory(profile, width, height, shard_frames, processes, keep_histogram)

@@ -9,6 +9,7 @@ import os
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from ..seeds import SEED_LIMIT
 from ..shards.manifest import MAX_SHARDS, shard_bounds, shard_count
 from ..shards.schema import DEFAULT_COMPRESSION, SCHEMA_VERSION, compression_kwargs
 from ..sources import source_kind
@@ -16,8 +17,6 @@ from ..sources import source_kind
 __all__ = ["DEFAULT_SHARD_SIZE", "PHYSICS", "SEED_LIMIT", "GenerateSpec"]
 
 DEFAULT_SHARD_SIZE = 32
-SEED_LIMIT = 2**63
-"""Root seeds are 0 ≤ seed < 2^63: they are stored as int64-safe attributes and fed to SeedSequence."""
 PHYSICS = ("gt", "transient")
 """How zones are simulated: from the ground-truth depth, or from rendered per-zone transients."""
 

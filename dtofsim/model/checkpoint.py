@@ -14,7 +14,6 @@ source therefore cannot run code when `eval`, `predict` or `train --resume` open
 from __future__ import annotations
 
 import pickle
-import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -86,8 +85,9 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         raise UnsafeCheckpointError(
             f"checkpoint {path}: refused: it holds a pickled object that is not plain data "
             f"(tensors, numbers, strings), and dtofsim never unpickles code ({first})") from exc
-    except (RuntimeError, zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
-        raise ValueError(f"checkpoint {path}: not a readable torch checkpoint ({exc})") from exc
+    except Exception as exc:  # noqa: BLE001 - text or random bytes: KeyError(101), RuntimeError, BadZipFile, ...
+        detail = f"{type(exc).__name__}: {exc}" if isinstance(exc, KeyError | IndexError | TypeError) else str(exc)
+        raise ValueError(f"checkpoint {path}: not a readable torch checkpoint ({detail})") from exc
     if not isinstance(state, dict) or "model" not in state or "model_config" not in state:
         raise ValueError(f"checkpoint {path}: missing 'model' / 'model_config' (not a dtofsim checkpoint)")
     if state.get("format") != FORMAT:
@@ -101,6 +101,18 @@ def load_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[Co
 
     device = resolve_device(device)
     state = load_checkpoint(path)
-    model = CompletionNet(get_config(state["model_config"]))
-    model.load_state_dict(state["model"])
+    weights = state["model"]
+    if not isinstance(weights, Mapping) or not all(isinstance(v, torch.Tensor) for v in weights.values()):
+        raise ValueError(f"checkpoint {path}: 'model' is not a state dict of tensors (not a dtofsim checkpoint)")
+    for name, tensor in weights.items():
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            bad = int((~torch.isfinite(tensor)).sum())
+            raise ValueError(f"checkpoint {path}: weight {name!r} holds {bad} NaN/inf value(s) of {tensor.numel()} "
+                             "(a diverged or damaged training run); its predictions would be NaN")
+    try:
+        model = CompletionNet(get_config(state["model_config"]))
+        model.load_state_dict(weights)
+    except (RuntimeError, KeyError, TypeError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"checkpoint {path}: its weights do not fit its model_config ({first})") from exc
     return model.to(device).eval(), state

@@ -27,6 +27,7 @@ Completion itself is `dtofsim.model.predict`, the depth files `dtofsim.model.dep
 from __future__ import annotations
 
 import csv
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -47,19 +48,33 @@ def read_rgb(path: str | Path) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
+def _npz(path: Path) -> dict[str, np.ndarray]:
+    """Every array of an .npz, read without unpickling; ValueError naming the file otherwise."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if not hasattr(z, "files"):
+                raise ValueError("a single .npy array, not an .npz archive")
+            return {k: np.asarray(z[k]) for k in z.files}
+    except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"zones {path}: not a readable .npz of plain arrays ({exc})") from None
+
+
 def read_zones(path: str | Path, rows: int, cols: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(depth_m (R,C) float32 NaN none, valid (R,C) bool, uv_px (R,C,2) float32) from .npz / .csv."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"zones {path}: no such file")
     if path.suffix == ".npz":
-        with np.load(path) as z:
-            for key in ("depth_m", "uv_px"):
-                if key not in z:
-                    raise ValueError(f"zones {path}: missing array '{key}' (have {sorted(z.files)})")
+        z = _npz(path)
+        for key in ("depth_m", "uv_px"):
+            if key not in z:
+                raise ValueError(f"zones {path}: missing array '{key}' (have {sorted(z)})")
+        try:
             depth = np.asarray(z["depth_m"], np.float32)
             uv = np.asarray(z["uv_px"], np.float32)
             valid = np.asarray(z["valid"], bool) if "valid" in z else None
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"zones {path}: depth_m, uv_px and valid must be numeric arrays ({exc})") from None
         if depth.shape != (rows, cols):
             raise ValueError(f"zones {path}: depth_m has shape {depth.shape}, the sensor has {rows}x{cols} zones")
         if uv.shape != (rows, cols, 2):
@@ -68,22 +83,32 @@ def read_zones(path: str | Path, rows: int, cols: int) -> tuple[np.ndarray, np.n
         depth = np.full((rows, cols), np.nan, np.float32)
         uv = np.zeros((rows, cols, 2), np.float32)
         valid = np.zeros((rows, cols), bool)
-        with open(path, newline="") as f:
-            reader = csv.DictReader(f)
-            need = {"row", "col", "depth_m", "u_px", "v_px"}
-            if reader.fieldnames is None or not need <= set(reader.fieldnames):
-                raise ValueError(f"zones {path}: header must contain {sorted(need)}, got {reader.fieldnames}")
-            for n, rec in enumerate(reader, start=2):
-                try:
-                    r, c = int(rec["row"]), int(rec["col"])
-                    d = float(rec["depth_m"]) if rec["depth_m"].strip() else np.nan
-                    u, v = float(rec["u_px"]), float(rec["v_px"])
-                except ValueError as exc:
-                    raise ValueError(f"zones {path}: line {n}: {exc}") from exc
-                if not (0 <= r < rows and 0 <= c < cols):
-                    raise ValueError(f"zones {path}: line {n}: zone ({r}, {c}) outside the {rows}x{cols} grid")
-                depth[r, c], uv[r, c] = d, (u, v)
-                valid[r, c] = bool(int(rec["valid"])) if rec.get("valid", "").strip() else True
+        try:
+            with open(path, newline="", encoding="utf-8") as f:
+                rows_read = list(csv.DictReader(f))
+                f.seek(0)
+                fieldnames = csv.DictReader(f).fieldnames
+        except (UnicodeDecodeError, csv.Error) as exc:
+            raise ValueError(f"zones {path}: not a UTF-8 CSV table ({exc})") from None
+        need = {"row", "col", "depth_m", "u_px", "v_px"}
+        if fieldnames is None or not need <= set(fieldnames):
+            raise ValueError(f"zones {path}: header must contain {sorted(need)}, got {fieldnames}")
+        for n, rec in enumerate(rows_read, start=2):
+            if any(rec.get(k) is None for k in need):
+                raise ValueError(f"zones {path}: line {n}: fewer columns than the header")
+            try:
+                r, c = int(rec["row"]), int(rec["col"])
+                d = float(rec["depth_m"]) if rec["depth_m"].strip() else np.nan
+                u, v = float(rec["u_px"]), float(rec["v_px"])
+            except ValueError as exc:
+                raise ValueError(f"zones {path}: line {n}: {exc}") from exc
+            if not (0 <= r < rows and 0 <= c < cols):
+                raise ValueError(f"zones {path}: line {n}: zone ({r}, {c}) outside the {rows}x{cols} grid")
+            depth[r, c], uv[r, c] = d, (u, v)
+            try:
+                valid[r, c] = bool(int(rec["valid"])) if (rec.get("valid") or "").strip() else True
+            except ValueError as exc:
+                raise ValueError(f"zones {path}: line {n}: column valid: {exc}") from exc
     else:
         raise ValueError(f"zones {path}: unknown format {path.suffix!r} (use .npz or .csv)")
     ok = np.isfinite(depth) & (depth > 0)
@@ -222,19 +247,27 @@ def load_zones(path: str | Path, profile: Any, *, index: int = 0, rgb_shape: tup
         return ZoneInput(depth.astype(np.float32).reshape(rows, cols), valid.reshape(rows, cols),
                          uv.astype(np.float32).reshape(rows, cols, 2), rgb, None, f"ZJU-L5 frame {path}")
     if path.suffix == ".npz":
-        with np.load(path) as z:
-            files = set(z.files)
-            if "zone_depth" in files:  # `dtofsim simulate --out`
-                for key in ("zone_valid", "zone_uv"):
-                    if key not in files:
-                        raise ValueError(f"zones {path}: missing array '{key}' (have {sorted(files)})")
+        z = _npz(path)
+        if "zone_depth" in z:  # `dtofsim simulate --out`
+            for key in ("zone_valid", "zone_uv"):
+                if key not in z:
+                    raise ValueError(f"zones {path}: missing array '{key}' (have {sorted(z)})")
+            try:
                 valid = np.asarray(z["zone_valid"], bool)
                 grid(valid, "zone_valid")
+                grid(z["zone_depth"], "zone_depth")
+                grid(z["zone_uv"], "zone_uv")
                 depth = np.where(valid, z["zone_depth"], np.nan).astype(np.float32)
-                rgb = np.asarray(z["rgb"], np.uint8) if "rgb" in files else None
-                k = np.asarray(z["intrinsics"], np.float64) if "intrinsics" in files else None
-                return ZoneInput(depth, valid, np.asarray(z["zone_uv"], np.float32), rgb, k,
-                                 f"simulate output {path}")
+                rgb = np.asarray(z["rgb"], np.uint8) if "rgb" in z else None
+                k = np.asarray(z["intrinsics"], np.float64) if "intrinsics" in z else None
+                uv = np.asarray(z["zone_uv"], np.float32)
+            except (TypeError, ValueError) as exc:
+                if str(exc).startswith("zones "):  # grid()'s own message
+                    raise
+                raise ValueError(f"zones {path}: the arrays of a simulate output must be numeric ({exc})") from None
+            if rgb is not None and (rgb.ndim != 3 or rgb.shape[2] != 3):
+                raise ValueError(f"zones {path}: rgb has shape {rgb.shape}, expected (H, W, 3)")
+            return ZoneInput(depth, valid, uv, rgb, k, f"simulate output {path}")
     if path.suffix == ".csv" and _is_eth_tof(path):
         if (rows, cols) != (8, 8):
             raise ValueError(f"zones {path}: an ETH Matrix-ToF log has 8x8 zones, the sensor {profile.name} "

@@ -14,7 +14,15 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .manifest import MANIFEST_NAME, TEMP_GLOB, Manifest, ShardRecord, file_sha256, shard_name
+from .manifest import (
+    MANIFEST_NAME,
+    MANIFEST_TEMP_GLOB,
+    TEMP_GLOB,
+    Manifest,
+    ShardRecord,
+    file_sha256,
+    shard_name,
+)
 from .reader import (
     attrs_dict,
     content_checksum,
@@ -160,13 +168,40 @@ def verify(directory: str | Path, *, deep: bool = True) -> VerifyReport:
             report.problems.append(Problem(path.name, "foreign", why))
     for name in sorted(set(man.shards) - expected):
         report.problems.append(Problem(name, "foreign", "listed in the manifest but outside the job's shard range"))
-    for tmp in sorted(out.glob(TEMP_GLOB)):
+    for tmp in sorted([*out.glob(TEMP_GLOB), *out.glob(MANIFEST_TEMP_GLOB)]):
         report.warnings.append(f"{tmp.name}: temp file of an interrupted run (never read; `dtofsim generate ... --resume` removes it)")
     return report
 
 
+INFO_CHECKS = "existence, size and schema of every listed shard (not its checksums: `dtofsim shards verify`)"
+"""What `info` checks of each shard before it counts the shard's frames (issue 19 §2)."""
+
+
+def _light_check(out: Path, rec: ShardRecord, man: Manifest) -> Problem | None:
+    """The problem `info` sees in a listed shard without reading its data, or None."""
+    path = out / rec.name
+    if not path.is_file():
+        return Problem(rec.name, "missing", "listed in the manifest but the file is absent")
+    size = path.stat().st_size
+    if size != rec.bytes:
+        kind = "truncated" if size < rec.bytes else "corrupt"
+        return Problem(rec.name, kind, f"{size} bytes, the manifest records {rec.bytes}")
+    try:
+        with open_shard(path) as f:
+            attrs = attrs_dict(f)
+    except Exception as err:  # SchemaError, CorruptShardError, an HDF5 that does not open
+        return Problem(rec.name, "corrupt", str(err))
+    if attrs.get("job_id") != man.job_id or int(attrs["shard_index"]) != rec.index:
+        return Problem(rec.name, "foreign", f"shard {attrs.get('shard_index')} of job {str(attrs.get('job_id'))[:12]}, "
+                       f"listed as shard {rec.index} of {man.job_id[:12]}")
+    return None
+
+
 def info(directory: str | Path) -> dict[str, Any]:
-    """A summary of a shard directory: frames, sensor, preset, sizes, shapes."""
+    """A summary of a shard directory: frames, sensor, preset, sizes, shapes.
+
+    Frames are counted only in listed shards that exist, have their recorded size and open as a
+    shard of this job (`INFO_CHECKS`); the others are named in "problems"."""
     out = Path(directory)
     man = Manifest.load(out)
     job = man.job
@@ -179,17 +214,23 @@ def info(directory: str | Path) -> dict[str, Any]:
         "components": job.get("components"),
         "seed": job.get("seed"),
         "frames_total": man.frames_total,
-        "frames_done": man.frames_done,
         "shards_total": man.num_shards,
-        "shards_done": len(man.shards),
-        "complete": man.complete,
-        "bytes": sum(r.bytes for r in man.shards.values()),
+        "checked": INFO_CHECKS,
+    }
+    problems = {name: _light_check(out, rec, man) for name, rec in sorted(man.shards.items())}
+    good = [man.shards[n] for n, prob in problems.items() if prob is None]
+    summary |= {
+        "frames_done": sum(r.frames for r in good),
+        "shards_done": len(good),
+        "complete": man.complete and len(good) == len(man.shards),
+        "problems": [str(prob) for prob in problems.values() if prob is not None],
+        "bytes": sum(r.bytes for r in good),
         "compression": job.get("compression"),
         "schema_version": job.get("schema_version"),
         "dtofsim_version": job.get("dtofsim_version"),
     }
-    summary["bytes_per_frame"] = summary["bytes"] / man.frames_done if man.frames_done else None
-    first = next((out / n for n in sorted(man.shards) if (out / n).is_file()), None)
+    summary["bytes_per_frame"] = summary["bytes"] / summary["frames_done"] if summary["frames_done"] else None
+    first = next((out / r.name for r in good), None)
     if first is not None:
         try:
             with open_shard(first) as f:

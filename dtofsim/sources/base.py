@@ -115,6 +115,10 @@ def open_source(
     `scene:PATH` sources only."""
     if not spec:
         raise ValueError("source: empty; expected procedural, synthetic, scene:PATH or a dataset name")
+    if datasets_file is not None:  # a file given is read and checked, whether this source needs it or not
+        from ..datasets.registry import load_entries
+
+        load_entries(datasets_file)
     res: tuple[int, int] | None = None
     if resolution is not None:
         width, height = resolution
