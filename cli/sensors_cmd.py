@@ -1,8 +1,9 @@
-"""`dtofsim sensors list|show|check|fit`: the shipped profiles, every field's unit and meaning, and
-fitting a profile to real captures."""
+"""`dtofsim sensors list|show|check|new|fit`: the shipped profiles, every field's unit and meaning, a
+new profile from a datasheet's figures, and fitting a profile to real captures."""
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 
 import click
@@ -28,7 +29,7 @@ def _load(name: str):
 
 @click.group()
 def sensors() -> None:
-    """Sensor profiles (sensors/*.toml): list them, show one, check a new one."""
+    """Sensor profiles (sensors/*.toml): list them, show one, check one, make one from a datasheet, fit one."""
 
 
 @sensors.command("list")
@@ -60,6 +61,149 @@ def check(path: str) -> None:
     """Validate a profile file; exit non-zero with the file, field and expectation if malformed."""
     p = _load(path)
     click.echo(f"ok: {p.name} ({p.rows}×{p.cols} zones, {p.range.max_m:g} m)")
+
+
+def _fov_option(fov: str | None, diagonal: float | None, rows: int, cols: int, convention: str) -> tuple[tuple[float, float], str]:
+    """(h, v) degrees and how they were read, from --fov-deg H[,V] or --diagonal-fov-deg D (exactly one)."""
+    from dtofsim.datasheet import fov_from_diagonal
+
+    if (fov is None) == (diagonal is None):
+        raise click.UsageError("give the field of view once: --fov-deg H[,V] or --diagonal-fov-deg D")
+    if fov is None:
+        assert diagonal is not None
+        h, v = fov_from_diagonal(diagonal, rows, cols, convention)
+        return (round(h, 3), round(v, 3)), f"{diagonal:g}° diagonal ({convention}) → {h:.2f}°×{v:.2f}°"
+    try:
+        parts = [float(x) for x in fov.split(",")]
+    except ValueError:
+        raise click.BadParameter(f"expected H or H,V in degrees, got {fov!r}", param_hint="--fov-deg") from None
+    if len(parts) not in (1, 2):
+        raise click.BadParameter(f"expected H or H,V in degrees, got {fov!r}", param_hint="--fov-deg")
+    h = parts[0]
+    v = parts[1] if len(parts) == 2 else h * rows / cols  # square zones when only H is given
+    how = f"{h:g}°×{v:g}° (given)" if len(parts) == 2 else f"{h:g}° horizontal, {v:g}° vertical for square zones"
+    return (h, v), how
+
+
+@sensors.command("new")
+@click.argument("name")
+@click.option("--rows", type=click.IntRange(1, 512), required=True, help="Zone rows (the resolution mode, e.g. 8 of 8×8).")
+@click.option("--cols", type=click.IntRange(1, 512), required=True, help="Zone columns.")
+@click.option("--fov-deg", "fov", default=None, metavar="H[,V]",
+              help="Full horizontal (and vertical) field of view in degrees; V defaults to square zones.")
+@click.option("--diagonal-fov-deg", type=float, default=None, metavar="D",
+              help="A diagonal FoV figure instead of --fov-deg (docs/PROFILES.md §2.1).")
+@click.option("--diagonal-convention", type=click.Choice(["angular", "rectilinear"]), default="angular", show_default=True,
+              help="How the diagonal relates to H and V: angular d² = h² + v² (zone sensors), rectilinear (camera lenses).")
+@click.option("--max-range-m", "max_range", type=float, multiple=True, required=True, metavar="M",
+              help="Maximum ranging distance of a card filling the FoV (repeat for each figure; pairs with "
+              "--at-reflectance and --ambient in order).")
+@click.option("--at-reflectance", "reflectance", type=float, multiple=True, required=True, metavar="ρ",
+              help="The card's reflectance for each --max-range-m (0.17 for ST's 17 %% grey).")
+@click.option("--ambient", multiple=True, metavar="dark|indoor|KLUX",
+              help="The light of each figure: dark, indoor (no infrared, ST's convention) or klux of daylight; "
+              "omitted: every figure is in the dark.")
+@click.option("--detection-rate", type=float, default=0.9, show_default=True,
+              help="Share of frames detected at the maximum ranging distance (ST: 90 %%).")
+@click.option("--range-limit-m", type=float, default=None,
+              help="The sensor's maximum ranging distance regardless of target (ST: 'ranging up to 400 cm'); figures "
+              "at it bound the photon budget from below only. Default: the farthest figure.")
+@click.option("--min-range-m", type=float, default=None, help="Minimum ranging distance (default: the base profile's).")
+@click.option("--frame-rate-hz", type=float, default=None, help="The frame rate the range figures hold for (recorded).")
+@click.option("--profile-frame-rate-hz", type=float, default=None,
+              help="Simulate this frame rate instead: counts scale with the integration time, ∝ 1/frame rate.")
+@click.option("--max-targets", type=click.IntRange(1, 16), default=None, help="Targets reported per zone.")
+@click.option("--bins", type=click.IntRange(4, 4096), default=None, help="Histogram bins, if the datasheet gives them.")
+@click.option("--bin-width-ps", type=click.FloatRange(1.0, 1e6), default=None, help="Histogram bin width, if given.")
+@click.option("--pulse-fwhm-ps", type=click.FloatRange(1.0, 1e6), default=None, help="Pulse FWHM ⊛ jitter, if given.")
+@click.option("--scene-ambient", default=None, metavar="dark|indoor|KLUX",
+              help="The light the profile simulates (default: the brightest figure's).")
+@click.option("--base", "base_name", default="vl53l5cx", show_default=True,
+              help="Profile whose documented defaults fill what the figures do not determine.")
+@click.option("--tolerance", type=float, default=0.1, show_default=True,
+              help="Refuse the profile when a figure's predicted range misses the datasheet's by more than this share.")
+@click.option("--reference", default="", help="The datasheet cited in the profile (e.g. 'ST DS14161 Rev 2').")
+@click.option("--description", default="", help="One line describing the sensor (default: made from the figures).")
+@click.option("--simulate", "simulate_frames", type=click.IntRange(0, 100000), default=0, show_default=True,
+              help="Also simulate this many frames at each figure and print the measured rate beside the prediction.")
+@click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
+              help="Write the profile here (atomically); without it the TOML goes to standard output.")
+def new(name: str, rows: int, cols: int, fov: str | None, diagonal_fov_deg: float | None, diagonal_convention: str,
+        max_range: tuple[float, ...], reflectance: tuple[float, ...], ambient: tuple[str, ...], detection_rate: float,
+        range_limit_m: float | None, min_range_m: float | None, frame_rate_hz: float | None,
+        profile_frame_rate_hz: float | None, max_targets: int | None, bins: int | None, bin_width_ps: float | None,
+        pulse_fwhm_ps: float | None, scene_ambient: str | None, base_name: str, tolerance: float, reference: str,
+        description: str, simulate_frames: int, out_path: str | None) -> None:
+    """A complete profile NAME from the figures of a datasheet (docs/PROFILES.md §2).
+
+    The figures determine the zone grid and FoV, the photon budget (from the dark figures), the
+    ambient counts (from the figures under light), the range window and the histogram length;
+    everything else is the --base profile's documented default. Prints the detection rate the
+    profile predicts at each figure and refuses a profile that contradicts one.
+    """
+    from dtofsim import datasheet as ds
+    from dtofsim.atomic import atomic_write_text
+
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
+        raise click.BadParameter(f"expected letters, digits, '-', '_' or '.', got {name!r}", param_hint="NAME")
+    if len(reflectance) != len(max_range):
+        raise click.UsageError(f"{len(max_range)} --max-range-m but {len(reflectance)} --at-reflectance: give one "
+                               "reflectance per range figure, in the same order")
+    if ambient and len(ambient) != len(max_range):
+        raise click.UsageError(f"{len(max_range)} --max-range-m but {len(ambient)} --ambient: give the light of every "
+                               "figure in the same order, or none (all dark)")
+    fov_deg, fov_note = _fov_option(fov, diagonal_fov_deg, rows, cols, diagonal_convention)
+    base = _load(base_name)
+    try:
+        lights = [ds.parse_ambient(a) for a in (ambient or ("dark",) * len(max_range))]
+        points = tuple(ds.DatasheetPoint(float(d), float(r), k, label)
+                       for d, r, (k, label) in zip(max_range, reflectance, lights, strict=True))
+        sheet = ds.Datasheet(name=name, rows=rows, cols=cols, fov_deg=fov_deg, points=points, fov_note=fov_note,
+                          detection_rate=detection_rate, range_limit_m=range_limit_m, min_range_m=min_range_m,
+                          frame_rate_hz=frame_rate_hz, profile_frame_rate_hz=profile_frame_rate_hz,
+                          max_targets=max_targets, bins=bins, bin_width_ps=bin_width_ps, pulse_fwhm_ps=pulse_fwhm_ps,
+                          scene_ambient=scene_ambient, tolerance=tolerance, reference=reference, description=description)
+        derived = ds.derive_profile(sheet, base, simulate_frames=simulate_frames)
+    except ds.ContradictionError as exc:
+        click.echo(_checks_table(exc.checks, detection_rate, tolerance), err=True)
+        raise click.ClickException(str(exc)) from None
+    except ds.DatasheetError as exc:
+        raise click.ClickException(str(exc)) from None
+    if out_path is None:
+        click.echo(derived.toml_text, nl=False)
+        return
+    p = derived.profile
+    click.echo(f"{p.name}: {p.description}")
+    click.echo(_checks_table(derived.checks, detection_rate, tolerance))
+    click.echo("\nfrom the figures:")
+    values = {f: v for f, v, *_ in field_table(p)}
+    for f, why in derived.determined.items():
+        click.echo(f"  {f} = {values[f]}  ({why})")
+    kept = derived.kept
+    realism = sorted(sec for sec in kept if sec.startswith("realism."))
+    click.echo(f"kept from the base profile {derived.base_name} (the figures do not determine them):")
+    for sec, names in kept.items():
+        if not sec.startswith("realism."):
+            click.echo(f"  [{sec}] {', '.join(names)}")
+    click.echo(f"  {', '.join(f'[{sec}]' for sec in realism)}: every field")
+    for note in derived.notes:
+        click.echo(f"note: {note}")
+    atomic_write_text(out_path, derived.toml_text)
+    click.echo(f"wrote {out_path}")
+
+
+def _checks_table(checks, rate: float, tolerance: float) -> str:
+    """One row per datasheet figure: what the profile predicts there (and measured, if simulated)."""
+    sim = any(c.simulated is not None for c in checks)
+    rows = []
+    for c in checks:
+        verdict = "ok" if c.ok else f"CONTRADICTS (±{tolerance:.0%})"
+        limit = "≥ " if c.role == "range limit" else ""
+        rows.append((c.point.describe(), c.role, f"{c.rate:.1%}", *((f"{c.simulated:.1%}",) if sim else ()),
+                     f"{limit}{c.max_range_m:.2f} m ({c.deviation:+.1%})", verdict))
+    header = ("figure", "role", "predicted rate", *(("simulated",) if sim else ()),
+              f"range at {rate:.0%}", "")
+    return _table(rows, header)
 
 
 @sensors.command("fit")
@@ -95,6 +239,7 @@ def fit(captures: tuple[str, ...], base_name: str, out_path: str, fmt: str | Non
     from dtofsim.atomic import atomic_write_text
     from dtofsim.fit.fit import fit_profile
     from dtofsim.fit.logs import LogError, read_log
+    from dtofsim.fit.provenance import device_mismatch
     from dtofsim.fit.report import comparison_table, write_figure
 
     base = _load(base_name)
@@ -104,6 +249,9 @@ def fit(captures: tuple[str, ...], base_name: str, out_path: str, fmt: str | Non
                           fit_zone_offsets=zone_offsets)
     except LogError as exc:
         raise library_error(exc, {"fmt": "--format"}) from None
+    mismatch = device_mismatch(log.device, base)
+    if mismatch:
+        click.echo(f"warning: {mismatch}", err=True)
     atomic_write_text(out_path, res.toml_text)
     lag = f"; clock lag {res.lag_ms:.0f} ms" if res.lag_ms is not None else ""
     click.echo(f"read {log.source}: {log.note}{lag}")
