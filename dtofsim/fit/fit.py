@@ -29,6 +29,7 @@ import numpy as np
 from ..frame import Frame, intrinsics_matrix
 from ..profile import SensorProfile, profile_from_toml_text
 from .logs import LogError, ZoneLog
+from .provenance import write_provenance
 from .stats import BinStats, bin_edges, bin_stats, robust_sigma, wrong_mask, zone_offsets
 
 __all__ = ["FitResult", "fit_profile", "plane_frame", "set_toml_value", "simulate_log"]
@@ -307,7 +308,7 @@ def fit_profile(log: ZoneLog, base: SensorProfile, *, target_reflectance: float 
             f"# base profile {base.name} (sha256 {base.sha256[:12]}), target reflectance {target_reflectance:g}:",
             "# " + ", ".join(f"{k} = {v:.4g}" for k, v in fitted.items()) + ".",
             f"# Valid-but-wrong returns (not noise; they calibrate realism.ra): {wrong_fraction:.3f} of valid returns."]
-    text = "\n".join(prov) + "\n" + text
+    text = write_provenance(text, "sensors fit", prov)  # replaces an earlier fit's block: never stacked
     prof = profile_from_toml_text(text, f"<fit of {base.name}>")
     ranges_r, _ = _sim_ranges(log, real, report_frames_per_bin)
     sim, _ = _sim_stats(prof, ranges_r, zones, target_reflectance, edges, seed + 1)

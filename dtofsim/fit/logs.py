@@ -32,6 +32,8 @@ __all__ = ["FORMATS", "LogError", "ZoneLog", "estimate_lag_ms", "read_csv_log", 
 FORMATS = ("eth-matrix-tof", "zju-l5", "csv")
 ST_VALID_STATUS = (5, 9)
 """VL53L5CX target status codes that mean a valid range (ST UM2884)."""
+ST_VL53L5CX = "ST VL53L5CX"
+"""The sensor of the ETH Matrix-ToF flights and of ZJU-L5 (DEPTHOR++ §IV)."""
 
 
 class LogError(ValueError):
@@ -53,6 +55,8 @@ class ZoneLog:
         reflectance: (N,) target reflectance where known, else NaN.
         lag_ms: estimated clock lag of the ranges behind the reference (None if not estimated).
         note: what the reader selected and why (shown in the fit report).
+        device: the sensor the format is of ("ST VL53L5CX" for ETH Matrix-ToF and ZJU-L5), "" where
+            it does not say (a plain table); `sensors fit` warns when the base profile is another.
     """
 
     source: str
@@ -67,6 +71,7 @@ class ZoneLog:
     reflectance: np.ndarray
     lag_ms: float | None = None
     note: str = ""
+    device: str = ""
 
     @property
     def n_frames(self) -> int:
@@ -94,7 +99,8 @@ def concat_logs(logs: list[ZoneLog]) -> ZoneLog:
     return ZoneLog(source=" + ".join(lg.source for lg in logs), rows=logs[0].rows, cols=logs[0].cols,
                    frame=np.concatenate(frames), zone=cat("zone"), range_m=cat("range_m"), valid=cat("valid"),
                    status=cat("status"), reference_m=cat("reference_m"), reflectance=cat("reflectance"),
-                   lag_ms=float(np.median(lags)) if lags else None, note="; ".join(lg.note for lg in logs if lg.note))
+                   lag_ms=float(np.median(lags)) if lags else None, note="; ".join(lg.note for lg in logs if lg.note),
+                   device=" + ".join(sorted({lg.device for lg in logs if lg.device})))
 
 
 # ------------------------------------------------------------------------------------------
@@ -226,7 +232,8 @@ def read_eth_matrix_tof(folder: str | Path, lag_ms: float | None = None, zones: 
             f"(panel within {max_offaxis_deg:.2f}° of the axis, floor clear)")
     return ZoneLog(source=str(root), rows=8, cols=8, frame=fr, zone=zz,
                    range_m=np.where(nb[fr, zz] > 0, rng_m, np.nan), valid=valid[fr, zz], status=status[fr, zz],
-                   reference_m=np.repeat(r[f_idx], z.size), reflectance=np.full(n, np.nan), lag_ms=float(lag_ms), note=note)
+                   reference_m=np.repeat(r[f_idx], z.size), reflectance=np.full(n, np.nan), lag_ms=float(lag_ms), note=note,
+                   device=ST_VL53L5CX)
 
 
 # ------------------------------------------------------------------------------------------
@@ -280,7 +287,7 @@ def read_zju_l5(paths: list[str | Path] | str | Path) -> ZoneLog:
     return ZoneLog(source=str(items[0]) if len(items) == 1 else f"{len(files)} ZJU-L5 frames", rows=8, cols=8,
                    frame=a["frame"][keep], zone=a["zone"][keep], range_m=a["range_m"][keep], valid=a["valid"][keep],
                    status=np.full(n, -1), reference_m=a["reference_m"][keep], reflectance=np.full(n, np.nan),
-                   note=f"{len(files)} frames, reference = median GT depth per zone rectangle")
+                   note=f"{len(files)} frames, reference = median GT depth per zone rectangle", device=ST_VL53L5CX)
 
 
 def read_csv_log(path: str | Path, rows: int, cols: int) -> ZoneLog:
