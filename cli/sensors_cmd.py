@@ -81,7 +81,7 @@ def _fov_option(fov: str | None, diagonal: float | None, rows: int, cols: int, c
         raise click.BadParameter(f"expected H or H,V in degrees, got {fov!r}", param_hint="--fov-deg")
     h = parts[0]
     v = parts[1] if len(parts) == 2 else h * rows / cols  # square zones when only H is given
-    how = f"{h:g}°×{v:g}° (given)" if len(parts) == 2 else f"{h:g}° horizontal, {v:g}° vertical for square zones"
+    how = f"{h:g}°×{v:g}° as given" if len(parts) == 2 else f"{h:g}° horizontal as given, {v:g}° vertical for square zones"
     return (h, v), how
 
 
@@ -245,13 +245,13 @@ def fit(captures: tuple[str, ...], base_name: str, out_path: str, fmt: str | Non
     base = _load(base_name)
     try:
         log = read_log(list(captures), fmt, base.rows, base.cols)
+        mismatch = device_mismatch(log.device, base)
+        if mismatch:
+            click.echo(f"warning: {mismatch}", err=True)
         res = fit_profile(log, base, target_reflectance=target_reflectance, min_frames=min_frames,
                           fit_zone_offsets=zone_offsets)
     except LogError as exc:
         raise library_error(exc, {"fmt": "--format"}) from None
-    mismatch = device_mismatch(log.device, base)
-    if mismatch:
-        click.echo(f"warning: {mismatch}", err=True)
     atomic_write_text(out_path, res.toml_text)
     lag = f"; clock lag {res.lag_ms:.0f} ms" if res.lag_ms is not None else ""
     click.echo(f"read {log.source}: {log.note}{lag}")

@@ -40,13 +40,12 @@ def _blocks(lines: list[str], tool: str) -> list[tuple[int, int]]:
         if not start.match(lines[i]):
             i += 1
             continue
-        stop = i + 1
-        j = i + 1
-        while j < len(lines) and lines[j].startswith("#"):
-            if lines[j].strip() == end or (legacy and lines[j].startswith(legacy)):
-                stop = j + 1
-                break
-            j += 1
+        run = i + 1  # the comment lines that follow the start
+        while run < len(lines) and lines[run].startswith("#"):
+            run += 1
+        ends = [j for j in range(i + 1, run) if lines[j].strip() == end]
+        olds = [j for j in range(i + 1, run) if legacy and lines[j].startswith(legacy)]
+        stop = ends[0] + 1 if ends else (olds[0] + 1 if olds else i + 1)
         out.append((i, stop))
         i = stop
     return out

@@ -175,10 +175,11 @@ def _expected(profile: SensorProfile, distance_m: float, reflectance: float,
     return expected, np.asarray(ambient_per_bin(refl, profile), np.float64)[zones], centroid[zones]
 
 
-def _max_exceeds(mean: np.ndarray, cov: np.ndarray, threshold: float) -> float:
-    """P(max of a Gaussian vector > threshold), the maximum approximated as Gaussian by folding
-    in one variable at a time (Clark 1961, "The greatest of a finite set of random variables");
-    within 1 percentage point of sampling for filtered Poisson bins."""
+def _max_exceeds(mean: np.ndarray, cov: np.ndarray, threshold: float, skew: float = 0.0) -> float:
+    """P(max of a near-Gaussian vector > threshold), the maximum approximated as Gaussian by
+    folding in one variable at a time (Clark 1961, "The greatest of a finite set of random
+    variables"), with the Edgeworth correction for a skewness `skew` (Poisson counts are skewed
+    right: the median lies below the mean)."""
     m, v, c = float(mean[0]), float(cov[0, 0]), cov[0].astype(np.float64)
     for i in range(1, mean.size):
         vi = float(cov[i, i])
@@ -194,7 +195,8 @@ def _max_exceeds(mean: np.ndarray, cov: np.ndarray, threshold: float) -> float:
         e2 = (m * m + v) * p + (float(mean[i]) ** 2 + vi) * q + (m + float(mean[i])) * a * phi
         c = c * p + cov[i] * q
         m, v = e1, max(e2 - e1 * e1, 1e-18)
-    return float(norm.sf((threshold - m) / math.sqrt(v)))
+    z = (threshold - m) / math.sqrt(v)
+    return float(np.clip(norm.sf(z) + skew / 6.0 * (z * z - 1.0) * norm.pdf(z), 0.0, 1.0))
 
 
 def _refined_range_m(f: np.ndarray, floor: float, top: int, bin_m: float) -> float:
@@ -256,12 +258,16 @@ def _zone(lam: np.ndarray, floor: float, centroid_m: float, zone: int, reflectan
     idx = np.arange(max(top - _PEAK_BINS, 0), min(top + _PEAK_BINS, b - 1) + 1)
     rows = test.rows(idx, b)
     cov_f = (rows * lam[None, :]) @ rows.T
+    top_i = int(np.searchsorted(idx, top))
+    skew_top = float((rows[top_i] ** 3 * lam).sum())  # third cumulant of the peak's filtered count
 
     def p_pass(n_thr: float, s: float) -> float:
         # gain·(f_i − A) > N_thr(A) ≈ N_thr(Ā) + s·(A − Ā), for the largest f_i near the peak;
         # the floor's bins lie outside the peak window, so f and A are independent.
         c = 1.0 + s / test.gain
-        return _max_exceeds(mean_f[idx] - c * a_mean, cov_f + c * c * a_var, (n_thr - s * a_mean) / test.gain)
+        cov_y = cov_f + c * c * a_var
+        return _max_exceeds(mean_f[idx] - c * a_mean, cov_y, (n_thr - s * a_mean) / test.gain,
+                            skew=skew_top / float(cov_y[top_i, top_i]) ** 1.5)
 
     p_test = p_pass(n_req, slope)
     p_now = p_pass(n_sigma, 0.0) if n_sigma > n_req else p_test
