@@ -165,15 +165,6 @@ class DerivedProfile:
         return out
 
 
-def _with(profile: SensorProfile, **changes: Any) -> SensorProfile:
-    """`profile` with `section__field=value` changes (a frozen copy)."""
-    out = profile
-    for key, value in changes.items():
-        sec, name = key.split("__")
-        out = dataclasses.replace(out, **{sec: dataclasses.replace(getattr(out, sec), **{name: value})})
-    return out
-
-
 def _rate(profile: SensorProfile, point: DatasheetPoint, ambient_per_klux: float) -> float:
     return predict_detection(profile, point.distance_m, point.reflectance,
                              ambient_per_bin=ambient_per_klux * point.ambient_klux).rate
@@ -232,7 +223,7 @@ def _fit_budget(profile: SensorProfile, points: Sequence[DatasheetPoint], rate: 
     values = []
     for p in points:
         def f(s: float, p: DatasheetPoint = p) -> float:
-            return _rate(_with(profile, photons__signal_at_1m=s), p, 0.0)
+            return _rate(profile.replace(photons__signal_at_1m=s), p, 0.0)
 
         guess = 40.0 * p.distance_m**2 / p.reflectance
         lo, hi = guess / 30.0, guess * 30.0
@@ -270,7 +261,7 @@ def _wide_window(profile: SensorProfile, limit_m: float) -> SensorProfile:
     """`profile` with a provisional range window well beyond `limit_m` (the cut then never bites)."""
     max_m = limit_m * 1.5 + 0.5
     bins = int(math.ceil((max_m + 4.0 * profile.histogram.pulse_sigma_m) / profile.histogram.bin_m)) + 2
-    return _with(profile, range__max_m=max_m, histogram__bins=bins)
+    return profile.replace(range__max_m=max_m, histogram__bins=bins)
 
 
 def _window(profile: SensorProfile, limit_m: float, reflectance: float) -> tuple[float, int]:
@@ -361,7 +352,7 @@ def _given(sheet: Datasheet, base: SensorProfile) -> tuple[SensorProfile, dict[s
         if value is not None:
             changes[key] = value
             determined[key.replace("__", ".")] = what.format(value)
-    return _with(base, **changes), determined
+    return base.replace(**changes), determined
 
 
 def _scene(sheet: Datasheet, roles: _Roles, per_klux: float | None) -> tuple[float, str] | None:
@@ -409,16 +400,16 @@ def derive_profile(sheet: Datasheet, base: SensorProfile, *, simulate_frames: in
     prof, determined = _given(sheet, base)
     # The range window from a provisional budget (a wide window), then budget and ambient in it.
     budget = _geomean(_fit_budget(_wide_window(prof, roles.limit_m), roles.dark, rate))
-    max_m, bins = _window(_with(prof, photons__signal_at_1m=budget), roles.limit_m, max(p.reflectance for p in sheet.points))
+    max_m, bins = _window(prof.replace(photons__signal_at_1m=budget), roles.limit_m, max(p.reflectance for p in sheet.points))
     if sheet.bins is not None:
         span = sheet.bins * prof.histogram.bin_m
         if span < max_m:
             raise DatasheetError(f"--bins {sheet.bins}: {sheet.bins} bins of {prof.histogram.bin_width_ps:g} ps span "
                                  f"{span:.3f} m, short of the range window {max_m:g} m the range figures need")
         bins = int(sheet.bins)
-    prof = _with(prof, range__max_m=max_m, histogram__bins=bins)
+    prof = prof.replace(range__max_m=max_m, histogram__bins=bins)
     budgets = _fit_budget(prof, roles.dark, rate)
-    prof = _with(prof, photons__signal_at_1m=_geomean(budgets))
+    prof = prof.replace(photons__signal_at_1m=_geomean(budgets))
     ambients = _fit_ambient(prof, roles.lit, rate) if roles.lit else []
     per_klux = _geomean(ambients) if ambients else None
     determined["range.max_m"] = f"range limit {roles.limit_m:g} m + the reported ranges' spread there (mean + 4σ)"
@@ -432,7 +423,7 @@ def derive_profile(sheet: Datasheet, base: SensorProfile, *, simulate_frames: in
                      "under ambient light (add one with --ambient KLUX to derive it)")
     else:
         klux, label = scene
-        prof = _with(prof, photons__ambient_per_bin=(per_klux or 0.0) * klux)
+        prof = prof.replace(photons__ambient_per_bin=(per_klux or 0.0) * klux)
         determined["photons.ambient_per_bin"] = (
             f"{klux:g} klux × {per_klux:.4g} counts/bin per klux, from " + "; ".join(p.describe() for p in roles.lit)
             + f", in {rate:.0%} of the frames" if per_klux is not None and klux > 0.0 else f"{label}: no ambient light")
@@ -444,7 +435,7 @@ def derive_profile(sheet: Datasheet, base: SensorProfile, *, simulate_frames: in
     if sheet.profile_frame_rate_hz is not None and sheet.frame_rate_hz is not None:
         # Counts scale with the integration time per frame (continuous ranging: ∝ 1/frame rate).
         scale = sheet.frame_rate_hz / sheet.profile_frame_rate_hz
-        prof = _with(prof, photons__signal_at_1m=prof.photons.signal_at_1m * scale,
+        prof = prof.replace(photons__signal_at_1m=prof.photons.signal_at_1m * scale,
                      photons__ambient_per_bin=prof.photons.ambient_per_bin * scale)
         notes.append(f"counts scaled by {scale:.4g} from the figures' {sheet.frame_rate_hz:g} Hz to "
                      f"{sheet.profile_frame_rate_hz:g} Hz (integration time per frame ∝ 1/frame rate); the checks "

@@ -41,7 +41,7 @@ if TYPE_CHECKING:
     from ..profile import Histogram, SensorProfile
 
 __all__ = ["DetectionPrediction", "facing_card_frame", "floor_window_bins", "inner_zones", "predict_detection",
-           "required_counts", "simulated_detection_rate", "with_ambient"]
+           "required_counts", "sensor_alone", "simulated_detection_rate"]
 
 _PEAK_BINS = 2
 """Filtered bins either side of the expected peak whose maximum the detection test sees."""
@@ -76,7 +76,7 @@ def inner_zones(profile: SensorProfile) -> np.ndarray:
     return np.array([r * profile.cols + c for r in mid(profile.rows) for c in mid(profile.cols)], np.int64)
 
 
-def with_ambient(profile: SensorProfile, ambient_per_bin: float | None) -> SensorProfile:
+def sensor_alone(profile: SensorProfile, ambient_per_bin: float | None) -> SensorProfile:
     """`profile` seen from the sensor alone (zero extrinsics: datasheet distances are from the
     sensor) with `photons.ambient_per_bin` replaced when given (the light of a datasheet figure)."""
     prof = dataclasses.replace(profile, extrinsics=dataclasses.replace(profile.extrinsics, translation_m=(0.0, 0.0, 0.0),
@@ -213,7 +213,7 @@ def _sigma_counts(profile: SensorProfile, floor: float, extra_sigma_m: float, wi
     """Net counts below which the reported σ exceeds `firmware.max_sigma_m` (ST status 3):
     σ_p²(N + 2·A·W)/N² + extra² ≤ max², solved for N (∞ when even N → ∞ fails)."""
     fw = profile.firmware
-    if not fw.enabled or fw.max_sigma_m >= 1000.0:
+    if not fw.enabled:
         return 0.0
     room = fw.max_sigma_m**2 - extra_sigma_m**2
     if room <= 0:
@@ -235,8 +235,8 @@ class _Zone:
     range_sd_m: float = math.nan  # its spread (shot noise through the refinement ⊕ [noise])
 
 
-def _zone(lam: np.ndarray, floor: float, centroid_m: float, zone: int, reflectance: float,
-          prof: SensorProfile, test: _Test) -> _Zone:
+def _zone(lam: np.ndarray, centroid_m: float, zone: int, reflectance: float, prof: SensorProfile,
+          test: _Test) -> _Zone:
     """Detection and range-window probabilities of one zone with expected counts `lam` (B,)."""
     hs, ph, rl = prof.histogram, prof.photons, prof.range
     b = lam.size
@@ -315,12 +315,12 @@ def predict_detection(profile: SensorProfile, distance_m: float, reflectance: fl
         raise ValueError(f"distance_m: expected a positive distance, got {distance_m!r}")
     if not 0.0 < reflectance <= 1.0:
         raise ValueError(f"reflectance: expected a value in (0, 1], got {reflectance!r}")
-    prof = with_ambient(profile, ambient_per_bin)
+    prof = sensor_alone(profile, ambient_per_bin)
     zones = inner_zones(prof) if zones is None else np.asarray(zones, np.int64)
     sig, floor, centroid = _expected(prof, float(distance_m), float(reflectance), zones)
     test = _Test.of(prof.histogram)
     two_frames = prof.firmware.enabled and prof.firmware.consecutive
-    per = [_zone(sig[i] + floor[i], float(floor[i]), float(centroid[i]), int(zones[i]), float(reflectance), prof, test)
+    per = [_zone(sig[i] + floor[i], float(centroid[i]), int(zones[i]), float(reflectance), prof, test)
            for i in range(zones.size)]
     rate = np.array([z.p_now * z.p_in * (z.p_test if two_frames else 1.0) for z in per])
     return DetectionPrediction(distance_m=float(distance_m), reflectance=float(reflectance), zones=zones,
@@ -338,7 +338,7 @@ def simulated_detection_rate(profile: SensorProfile, distance_m: float, reflecta
     report the card, valid: the check of `predict_detection` by sampling (docs/PROFILES.md §2.5)."""
     from .simulate import simulate
 
-    prof = with_ambient(profile, ambient_per_bin)
+    prof = sensor_alone(profile, ambient_per_bin)
     zones = inner_zones(prof) if zones is None else np.asarray(zones, np.int64)
     frame = facing_card_frame(float(distance_m), float(reflectance), prof)
     valid = [simulate(frame, prof, seed=seed, preset="physical", sample_id=i, keep_histogram=False).valid.reshape(-1)[zones]
