@@ -32,6 +32,7 @@ from typing import Any, get_type_hints
 import numpy as np
 
 from .fields import ProfileError
+from .fit.fit import _fmt as toml_scalar  # one way of writing TOML values for every profile writer
 from .fit.provenance import write_provenance
 from .profile import SensorProfile, profile_from_toml_text
 from .sim.detection import predict_detection, simulated_detection_rate
@@ -500,18 +501,10 @@ def _header(derived: DerivedProfile, sheet: Datasheet, base: SensorProfile) -> l
 
 
 def _fmt(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        text = f"{value:.7g}"
-        return text if any(c in text for c in ".einf") else text + ".0"
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    """A TOML value as `sensors fit` writes one, lists included."""
     if isinstance(value, tuple | list):
         return "[" + ", ".join(_fmt(v) for v in value) + "]"
-    raise TypeError(f"cannot write {value!r} to TOML")
+    return toml_scalar(value)
 
 
 def _wrap(text: str, width: int = 98) -> list[str]:
