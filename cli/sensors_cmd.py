@@ -3,6 +3,7 @@ new profile from a datasheet's figures, and fitting a profile to real captures."
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Sequence
 
@@ -99,12 +100,12 @@ def _fov_option(fov: str | None, diagonal: float | None, rows: int, cols: int, c
               help="Maximum ranging distance of a card filling the FoV (repeat for each figure; pairs with "
               "--at-reflectance and --ambient in order).")
 @click.option("--at-reflectance", "reflectance", type=float, multiple=True, required=True, metavar="ρ",
-              help="The card's reflectance for each --max-range-m (0.17 for ST's 17 %% grey).")
+              help="The card's reflectance for each --max-range-m (0.17 for ST's 17 % grey).")
 @click.option("--ambient", multiple=True, metavar="dark|indoor|KLUX",
               help="The light of each figure: dark, indoor (no infrared, ST's convention) or klux of daylight; "
               "omitted: every figure is in the dark.")
 @click.option("--detection-rate", type=float, default=0.9, show_default=True,
-              help="Share of frames detected at the maximum ranging distance (ST: 90 %%).")
+              help="Share of frames detected at the maximum ranging distance (ST: 90 %).")
 @click.option("--range-limit-m", type=float, default=None,
               help="The sensor's maximum ranging distance regardless of target (ST: 'ranging up to 400 cm'); figures "
               "at it bound the photon budget from below only. Default: the farthest figure.")
@@ -127,7 +128,8 @@ def _fov_option(fov: str | None, diagonal: float | None, rows: int, cols: int, c
 @click.option("--simulate", "simulate_frames", type=click.IntRange(0, 100000), default=0, show_default=True,
               help="Also simulate this many frames at each figure and print the measured rate beside the prediction.")
 @click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
-              help="Write the profile here (atomically); without it the TOML goes to standard output.")
+              help="Write the profile here (atomically); without it the TOML goes to standard output, the report to "
+              "standard error.")
 def new(name: str, rows: int, cols: int, fov: str | None, diagonal_fov_deg: float | None, diagonal_convention: str,
         max_range: tuple[float, ...], reflectance: tuple[float, ...], ambient: tuple[str, ...], detection_rate: float,
         range_limit_m: float | None, min_range_m: float | None, frame_rate_hz: float | None,
@@ -169,25 +171,27 @@ def new(name: str, rows: int, cols: int, fov: str | None, diagonal_fov_deg: floa
         raise click.ClickException(str(exc)) from None
     except ds.DatasheetError as exc:
         raise click.ClickException(str(exc)) from None
+    # Without --out the TOML goes to standard output and the report to standard error.
+    report = functools.partial(click.echo, err=out_path is None)
+    p = derived.profile
+    report(f"{p.name}: {p.description}")
+    report(_checks_table(derived.checks, detection_rate, tolerance))
+    report("\nfrom the figures:")
+    values = {f: v for f, v, *_ in field_table(p)}
+    for f, why in derived.determined.items():
+        report(f"  {f} = {values[f]}  ({why})")
+    kept = derived.kept
+    realism = sorted(sec for sec in kept if sec.startswith("realism."))
+    report(f"kept from the base profile {derived.base_name} (the figures do not determine them):")
+    for sec, names in kept.items():
+        if not sec.startswith("realism."):
+            report(f"  [{sec}] {', '.join(names)}")
+    report(f"  {', '.join(f'[{sec}]' for sec in realism)}: every field")
+    for note in derived.notes:
+        report(f"note: {note}")
     if out_path is None:
         click.echo(derived.toml_text, nl=False)
         return
-    p = derived.profile
-    click.echo(f"{p.name}: {p.description}")
-    click.echo(_checks_table(derived.checks, detection_rate, tolerance))
-    click.echo("\nfrom the figures:")
-    values = {f: v for f, v, *_ in field_table(p)}
-    for f, why in derived.determined.items():
-        click.echo(f"  {f} = {values[f]}  ({why})")
-    kept = derived.kept
-    realism = sorted(sec for sec in kept if sec.startswith("realism."))
-    click.echo(f"kept from the base profile {derived.base_name} (the figures do not determine them):")
-    for sec, names in kept.items():
-        if not sec.startswith("realism."):
-            click.echo(f"  [{sec}] {', '.join(names)}")
-    click.echo(f"  {', '.join(f'[{sec}]' for sec in realism)}: every field")
-    for note in derived.notes:
-        click.echo(f"note: {note}")
     atomic_write_text(out_path, derived.toml_text)
     click.echo(f"wrote {out_path}")
 

@@ -114,9 +114,10 @@ def test_a_derived_profile_meets_its_figures_when_simulated_as_written(tmp_path:
     lit = simulated_detection_rate(prof, 1.15, 0.17, frames=150)  # the profile's own ambient: 5 klux
     dark = simulated_detection_rate(prof, 2.45, 0.17, frames=150, ambient_per_bin=0.0)
     assert abs(lit - 0.9) <= 0.06 and abs(dark - 0.9) <= 0.06, (lit, dark)
-    # Without --out the same TOML goes to standard output.
+    # Without --out the same TOML goes to standard output, the report to standard error.
     res2 = _run(["sensors", "new", "l8", *GRID, *GREY_DARK, *GREY_LIT], tmp_path)
-    assert res2.exit_code == 0 and res2.output == (tmp_path / "l8.toml").read_text(encoding="utf-8")
+    assert res2.exit_code == 0 and res2.stdout == (tmp_path / "l8.toml").read_text(encoding="utf-8")
+    assert "photon budget" in res2.stderr
 
 
 @pytest.mark.slow
