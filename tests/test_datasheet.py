@@ -9,6 +9,7 @@ import re
 import shlex
 import tomllib
 from pathlib import Path
+from typing import Any
 
 import pytest
 from click.testing import CliRunner
@@ -26,13 +27,18 @@ GREY_LIT = ["--max-range-m", "1.15", "--at-reflectance", "0.17", "--ambient", "5
 GRID = ["--rows", "8", "--cols", "8", "--fov-deg", "45,45"]
 
 
-def _run(args: list[str], cwd: Path) -> object:
+def _run(args: list[str], cwd: Path, apart: bool = False) -> Any:
+    """`dtofsim ARGS` in `cwd`; `apart`: keep stderr out of `output` (click 8.1 needs asking)."""
     import os
 
     old = os.getcwd()
     os.chdir(cwd)
     try:
-        return CliRunner().invoke(main, args)
+        try:
+            runner = CliRunner(mix_stderr=False) if apart else CliRunner()  # type: ignore[call-arg]
+        except TypeError:  # click ≥ 8.2 always keeps them apart
+            runner = CliRunner()
+        return runner.invoke(main, args)
     finally:
         os.chdir(old)
 
@@ -115,7 +121,7 @@ def test_a_derived_profile_meets_its_figures_when_simulated_as_written(tmp_path:
     dark = simulated_detection_rate(prof, 2.45, 0.17, frames=150, ambient_per_bin=0.0)
     assert abs(lit - 0.9) <= 0.06 and abs(dark - 0.9) <= 0.06, (lit, dark)
     # Without --out the same TOML goes to standard output, the report to standard error.
-    res2 = _run(["sensors", "new", "l8", *GRID, *GREY_DARK, *GREY_LIT], tmp_path)
+    res2 = _run(["sensors", "new", "l8", *GRID, *GREY_DARK, *GREY_LIT], tmp_path, apart=True)
     assert res2.exit_code == 0 and res2.stdout == (tmp_path / "l8.toml").read_text(encoding="utf-8")
     assert "photon budget" in res2.stderr
 

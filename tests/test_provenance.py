@@ -20,6 +20,14 @@ from dtofsim.profile import profile_from_toml_text
 SHIPPED = Path(__file__).resolve().parents[1] / "sensors" / "vl53l5cx.toml"
 
 
+def _runner() -> CliRunner:
+    """A runner that keeps stderr apart (click 8.1 needs asking; from 8.2 it always does)."""
+    try:
+        return CliRunner(mix_stderr=False)  # type: ignore[call-arg]
+    except TypeError:
+        return CliRunner()
+
+
 def test_a_fit_block_replaces_the_last_one_and_keeps_the_rest() -> None:
     text = SHIPPED.read_text(encoding="utf-8")  # begins with a fit block written before end markers
     assert text.startswith("# Fitted by `dtofsim sensors fit`")
@@ -87,10 +95,10 @@ def test_fit_warns_about_captures_of_another_device(tmp_path: Path) -> None:
     other = tmp_path / "l8.toml"
     other.write_text(SHIPPED.read_text(encoding="utf-8").replace('name = "vl53l5cx"', 'name = "l8"').replace(
         'description = "ST VL53L5CX', 'description = "ST VL53L8CX'), encoding="utf-8")
-    res = CliRunner().invoke(main, ["sensors", "fit", str(cap), "--base", str(other), "--out", str(tmp_path / "o.toml")])
+    res = _runner().invoke(main, ["sensors", "fit", str(cap), "--base", str(other), "--out", str(tmp_path / "o.toml")])
     assert "warning: the captures are of an ST VL53L5CX" in res.stderr and "'l8'" in res.stderr
     assert "VL53L8CX" in res.stderr
     # One frame is too few to fit (an error naming the capture), but the warning came first.
-    assert res.exit_code != 0 and "too few frames" in res.output
-    same = CliRunner().invoke(main, ["sensors", "fit", str(cap), "--base", "vl53l5cx", "--out", str(tmp_path / "o.toml")])
+    assert res.exit_code != 0 and "too few frames" in res.stderr
+    same = _runner().invoke(main, ["sensors", "fit", str(cap), "--base", "vl53l5cx", "--out", str(tmp_path / "o.toml")])
     assert "warning" not in same.stderr
