@@ -27,7 +27,7 @@ import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, get_type_hints
+from typing import Any
 
 import numpy as np
 
@@ -525,24 +525,16 @@ def profile_toml(profile: SensorProfile, notes: Mapping[str, str] | None = None)
     defaults), `notes[field]` as a comment after its value."""
     notes = notes or {}
     out: list[str] = []
-    tables: list[tuple[str, Any, type]] = []
-    hints = get_type_hints(SensorProfile)
-    for f in dataclasses.fields(SensorProfile):
-        if f.name in ("toml_text", "path"):
-            continue
-        value = getattr(profile, f.name)
-        if dataclasses.is_dataclass(hints[f.name]):
-            tables.append((f.name, value, hints[f.name]))
-        else:
-            out.append(f"{f.name} = {_fmt(value)}")
 
-    def table(path: str, obj: Any, cls: type) -> None:
+    def is_table(value: Any) -> bool:
+        return dataclasses.is_dataclass(value) and not isinstance(value, type)
+
+    def table(path: str, obj: Any) -> None:
         scalars, subs = [], []
-        sub_hints = get_type_hints(cls)
-        for f in dataclasses.fields(cls):
+        for f in dataclasses.fields(obj):
             value = getattr(obj, f.name)
-            if dataclasses.is_dataclass(sub_hints[f.name]):
-                subs.append((f"{path}.{f.name}", value, sub_hints[f.name]))
+            if is_table(value):
+                subs.append((f"{path}.{f.name}", value))
             else:
                 key = f"{path}.{f.name}"
                 scalars.append(f"{f.name} = {_fmt(value)}" + (f"  # {notes[key]}" if key in notes else ""))
@@ -551,6 +543,15 @@ def profile_toml(profile: SensorProfile, notes: Mapping[str, str] | None = None)
         for sub in subs:
             table(*sub)
 
+    tables = []
+    for f in dataclasses.fields(profile):
+        if f.name in ("toml_text", "path"):
+            continue
+        value = getattr(profile, f.name)
+        if is_table(value):
+            tables.append((f.name, value))
+        else:
+            out.append(f"{f.name} = {_fmt(value)}")
     for t in tables:
         table(*t)
     return "\n".join(out) + "\n"
