@@ -12,6 +12,7 @@ packages only), and from a folder outside the checkout checks that
   new command is covered without editing this file);
 - a tiny `generate` (synthetic source) passes `shards verify`; `export` writes the ZJU-L5 layout;
   `sensors fit` fits a capture written here in the ETH Matrix-ToF format (CI has no ../shared);
+  `sensors new` makes a profile from datasheet figures on the installed base profile;
   `datasets list` finds the installed datasets.toml.
 
 A missing module, data file or broken command fails this script (exit status 1).
@@ -205,6 +206,11 @@ def main() -> int:
         run([str(exe), "sensors", "fit", "flight", "--base", "vl53l5cx", "--out", "fitted.toml",
              "--json", "fit.json"], cwd=work, env=env)
         run([str(exe), "sensors", "check", "fitted.toml"], cwd=work, env=env)
+
+        say("sensors new from datasheet figures")
+        run([str(exe), "sensors", "new", "l8", "--rows", "8", "--cols", "8", "--fov-deg", "45,45", "--max-range-m",
+             "2.45", "--at-reflectance", "0.17", "--out", "l8.toml"], cwd=work, env=env)
+        run([str(exe), "sensors", "check", "l8.toml"], cwd=work, env=env)
 
         out = run([str(exe), "datasets", "list"], cwd=work, env=env)
         if "redwood-sample" not in out:
