@@ -32,7 +32,9 @@ def test_stored_values_are_the_reported_ones(sensor: str, preset: str, comps: se
     cos = np.abs(zone_rays(prof, samples=1).centre[..., 2]) if rl.reports == "perpendicular" else np.ones(valid.shape)
     radial = m.range / cos
     # No wrong value sits exactly on a range limit (they are dropped, not clipped).
-    assert not np.isclose(radial[valid], rl.max_m, atol=1e-6).any()
+    # (a clipped value lands on the limit to float32 rounding; rtol=0, or a fair U(min, max) draw
+    # within 4e-5 m of the limit would count as clipped)
+    assert not np.isclose(radial[valid], rl.max_m, rtol=0.0, atol=2e-6).any()
     if m.histogram is None:
         return
     hs = prof.histogram
