@@ -151,6 +151,7 @@ class DerivedProfile:
     base_name: str
     ambient_per_klux: float | None  # ambient_per_bin per klux of light (None: no figure in light)
     notes: list[str] = field(default_factory=list)
+    dropped: list[str] = field(default_factory=list)  # base fields reset to their default (per zone of another grid)
 
     @property
     def kept(self) -> dict[str, list[str]]:
@@ -159,7 +160,7 @@ class DerivedProfile:
 
         out: dict[str, list[str]] = {}
         for f, *_ in field_table(self.profile):
-            if f in self.determined or "." not in f:
+            if f in self.determined or f in self.dropped or "." not in f:
                 continue
             section, name = f.rsplit(".", 1)
             out.setdefault(section, []).append(name)
@@ -258,11 +259,18 @@ def _geomean(values: Sequence[float]) -> float:
     return math.exp(sum(math.log(v) for v in values) / len(values))
 
 
+def _bins_for(profile: SensorProfile, max_m: float) -> int:
+    """Bins whose span covers `max_m` plus 4 pulse σ after the histogram's zero (the time offset,
+    the latest zone's), so the last reportable return's pulse fits."""
+    hs = profile.histogram
+    late = float(np.max(hs.zone_offsets_m))
+    return int(math.ceil((max_m + late + 4.0 * hs.pulse_sigma_m) / hs.bin_m)) + 1
+
+
 def _wide_window(profile: SensorProfile, limit_m: float) -> SensorProfile:
     """`profile` with a provisional range window well beyond `limit_m` (the cut then never bites)."""
     max_m = limit_m * 1.5 + 0.5
-    bins = int(math.ceil((max_m + 4.0 * profile.histogram.pulse_sigma_m) / profile.histogram.bin_m)) + 2
-    return profile.replace(range__max_m=max_m, histogram__bins=bins)
+    return profile.replace(range__max_m=max_m, histogram__bins=_bins_for(profile, max_m))
 
 
 def _window(profile: SensorProfile, limit_m: float, reflectance: float) -> tuple[float, int]:
@@ -274,8 +282,7 @@ def _window(profile: SensorProfile, limit_m: float, reflectance: float) -> tuple
     mean = float(np.nanmax(pred.range_mean_m)) if np.isfinite(pred.range_mean_m).any() else limit_m
     sd = float(np.nanmax(pred.range_sd_m)) if np.isfinite(pred.range_sd_m).any() else bin_m
     max_m = math.ceil((max(mean, limit_m) + 4.0 * max(sd, 0.25 * bin_m)) * 100.0) / 100.0
-    bins = int(math.ceil((max_m + 4.0 * profile.histogram.pulse_sigma_m) / bin_m)) + 1
-    return max_m, bins
+    return max_m, _bins_for(profile, max_m)
 
 
 def _check_inputs(sheet: Datasheet) -> None:
@@ -339,13 +346,25 @@ def _roles(sheet: Datasheet) -> _Roles:
     return roles
 
 
-def _given(sheet: Datasheet, base: SensorProfile) -> tuple[SensorProfile, dict[str, str]]:
+PER_ZONE = ("zones.zone_gain", "histogram.zone_time_offset_ps")
+"""Base fields that hold one value per zone of the base's grid: they cannot carry over to another."""
+
+
+def _given(sheet: Datasheet, base: SensorProfile) -> tuple[SensorProfile, dict[str, str], list[str]]:
     """`base` with the figures the datasheet states directly (grid, FoV, optional histogram and
-    range figures), and field → where each comes from."""
+    range figures), field → where each comes from, and notes on what of the base was dropped."""
     changes: dict[str, Any] = {"zones__rows": int(sheet.rows), "zones__cols": int(sheet.cols),
                                "zones__fov_deg": (float(sheet.fov_deg[0]), float(sheet.fov_deg[1]))}
     determined = {"zones.rows": f"{sheet.rows} zone rows", "zones.cols": f"{sheet.cols} zone columns",
                   "zones.fov_deg": sheet.fov_note or f"{sheet.fov_deg[0]:g}°×{sheet.fov_deg[1]:g}° FoV"}
+    notes = []
+    if (sheet.rows, sheet.cols) != (base.rows, base.cols):
+        for key in PER_ZONE:
+            sec, name = key.split(".")
+            if getattr(getattr(base, sec), name, ()):
+                changes[f"{sec}__{name}"] = ()
+                notes.append(f"{key}: the base's values are per zone of its {base.rows}×{base.cols} grid; left empty "
+                             f"for {sheet.rows}×{sheet.cols} (the field's default)")
     for key, value, what in (("histogram__bin_width_ps", sheet.bin_width_ps, "bin width {:g} ps"),
                              ("histogram__pulse_fwhm_ps", sheet.pulse_fwhm_ps, "pulse FWHM {:g} ps"),
                              ("photons__max_targets", sheet.max_targets, "up to {} targets per zone"),
@@ -353,7 +372,7 @@ def _given(sheet: Datasheet, base: SensorProfile) -> tuple[SensorProfile, dict[s
         if value is not None:
             changes[key] = value
             determined[key.replace("__", ".")] = what.format(value)
-    return base.replace(**changes), determined
+    return base.replace(**changes), determined, notes
 
 
 def _scene(sheet: Datasheet, roles: _Roles, per_klux: float | None) -> tuple[float, str] | None:
@@ -398,12 +417,12 @@ def derive_profile(sheet: Datasheet, base: SensorProfile, *, simulate_frames: in
     _check_inputs(sheet)
     roles = _roles(sheet)
     rate = sheet.detection_rate
-    prof, determined = _given(sheet, base)
+    prof, determined, notes = _given(sheet, base)
     # The range window from a provisional budget (a wide window), then budget and ambient in it.
     budget = _geomean(_fit_budget(_wide_window(prof, roles.limit_m), roles.dark, rate))
     max_m, bins = _window(prof.replace(photons__signal_at_1m=budget), roles.limit_m, max(p.reflectance for p in sheet.points))
     if sheet.bins is not None:
-        span = sheet.bins * prof.histogram.bin_m
+        span = sheet.bins * prof.histogram.bin_m - float(np.max(prof.histogram.zone_offsets_m))
         if span < max_m:
             raise DatasheetError(f"--bins {sheet.bins}: {sheet.bins} bins of {prof.histogram.bin_width_ps:g} ps span "
                                  f"{span:.3f} m, short of the range window {max_m:g} m the range figures need")
@@ -417,7 +436,6 @@ def derive_profile(sheet: Datasheet, base: SensorProfile, *, simulate_frames: in
     determined["histogram.bins"] = (f"{bins} bins (datasheet)" if sheet.bins is not None
                                     else f"spans range.max_m + 4 pulse σ at {prof.histogram.bin_width_ps:g} ps per bin")
     determined["photons.signal_at_1m"] = "; ".join(p.describe() for p in roles.dark) + f", in {rate:.0%} of the frames"
-    notes = []
     scene = _scene(sheet, roles, per_klux)
     if scene is None:
         notes.append(f"photons.ambient_per_bin stays the base's {prof.photons.ambient_per_bin:g} counts/bin: no figure "
@@ -441,8 +459,9 @@ def derive_profile(sheet: Datasheet, base: SensorProfile, *, simulate_frames: in
         notes.append(f"counts scaled by {scale:.4g} from the figures' {sheet.frame_rate_hz:g} Hz to "
                      f"{sheet.profile_frame_rate_hz:g} Hz (integration time per frame ∝ 1/frame rate); the checks "
                      "above are at the figures' rate")
+    dropped = [k for k in PER_ZONE if any(n.startswith(f"{k}:") for n in notes)]
     derived = DerivedProfile(profile=prof, toml_text="", checks=checks, determined=determined, base_name=base.name,
-                             ambient_per_klux=per_klux, notes=notes)
+                             ambient_per_klux=per_klux, notes=notes, dropped=dropped)
     text = write_provenance(profile_toml(_named(prof, sheet), _field_notes(derived)), "sensors new",
                             [ln for h in _header(derived, sheet, base) for ln in _wrap(h)])
     try:

@@ -167,6 +167,23 @@ def test_refusals_name_the_figure_and_write_nothing(tmp_path: Path, extra: list[
     assert [p.name for p in tmp_path.iterdir()] == ["mine.toml"]  # no temporary left behind
 
 
+@pytest.mark.slow
+def test_a_base_of_another_grid_drops_its_per_zone_tables(tmp_path: Path) -> None:
+    """The TMF8820 (3×3, tabulated pulse, time offset, pile-up) as the base of an 8×8 sensor: its
+    per-zone gains and delays cannot carry over; the rest does, and the figure is met."""
+    res = _run(["sensors", "new", "t8", *GRID, *GREY_DARK, "--base", "tmf8820", "--simulate", "60", "--out", "t8.toml"],
+               tmp_path)
+    assert res.exit_code == 0, res.output
+    assert "zones.zone_gain: the base's values are per zone of its 3×3 grid" in res.output
+    prof = dtofsim.load_profile(tmp_path / "t8.toml")
+    base = dtofsim.load_profile("tmf8820")
+    assert prof.zones.zone_gain == () and prof.histogram.pulse_shape == base.histogram.pulse_shape
+    assert prof.histogram.span_m >= prof.range.max_m > 2.45
+    row = next(ln for ln in res.output.splitlines() if ln.startswith("ρ 0.17 to 2.45 m"))
+    predicted, simulated = (float(x) for x in re.findall(r"([\d.]+)%", row)[:2])
+    assert predicted == pytest.approx(90.0, abs=0.5) and abs(simulated - predicted) <= 8.0, row
+
+
 def test_figures_that_bound_or_mix_only_are_refused(tmp_path: Path) -> None:
     only_limit = ["--max-range-m", "4.0", "--at-reflectance", "0.88", "--range-limit-m", "4"]
     res = _run(["sensors", "new", "x", *GRID, *only_limit], tmp_path)

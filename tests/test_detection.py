@@ -69,27 +69,35 @@ def test_prediction_reads_ambient_dark_counts_and_the_two_frame_rule() -> None:
         predict_detection(prof, 1.0, 1.5)
 
 
-CASES = [  # profile, reflectance, light (None: the profile's own), rate at which to compare
-    ("vl53l5cx", 0.17, None, 0.5),     # two-frame rule, [noise], ambient 12
-    ("vl53l5cx", 0.17, 0.0, 0.9),      # dark
-    ("vl53l5cx", 0.88, 0.0, 0.9),      # at the range window's end (4 m)
-    ("tmf8829-16x16", 0.5, None, 0.5),  # bright ambient (116 counts/bin), 55 bins
-    ("tmf8829-16x16", 0.5, 0.0, 0.9),  # the histogram's last bins
-    ("phone-40x30", 0.17, None, 0.9),  # few counts per bin, a pulse of < 1 bin
-    ("l515-30x40", 0.17, None, 0.9),   # spot zones, the range limit at 9 m
+CASES = [  # profile, reflectance, light (None: the profile's own), rate at which to compare, budget scale
+    ("vl53l5cx", 0.17, None, 0.5, 1.0),     # two-frame rule, [noise], ambient 12
+    ("vl53l5cx", 0.17, 0.0, 0.9, 1.0),      # dark
+    ("vl53l5cx", 0.88, 0.0, 0.9, 1.0),      # at the range window's end (4 m)
+    ("tmf8829-16x16", 0.5, None, 0.5, 1.0),  # bright ambient (116 counts/bin), 55 bins
+    ("tmf8829-16x16", 0.5, 0.0, 0.9, 1.0),  # the histogram's last bins
+    ("phone-40x30", 0.17, None, 0.9, 1.0),  # few counts per bin, a pulse of < 1 bin
+    ("l515-30x40", 0.17, None, 0.9, 1.0),   # spot zones, the range limit at 9 m
+    # 3×3, tabulated pulse, time offset, reference delay, pile-up, dead time; its own budget
+    # detects any card to the 1 m window, so a thousandth of it puts the 50 % and 90 % points inside
+    ("tmf8820", 0.5, None, 0.5, 1e-3),
+    ("tmf8820", 0.5, None, 0.9, 1e-3),
 ]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("name", "reflectance", "ambient", "rate"), CASES)
-def test_prediction_agrees_with_simulated_frames(name: str, reflectance: float, ambient: float | None, rate: float) -> None:
-    """At the distance where the prediction says `rate`, simulating 160 frames of the card (4+ zones
-    each) measures the same share within 6 percentage points (sampling error ≈ 2)."""
+@pytest.mark.parametrize(("name", "reflectance", "ambient", "rate", "scale"), CASES)
+def test_prediction_agrees_with_simulated_frames(name: str, reflectance: float, ambient: float | None, rate: float,
+                                                 scale: float) -> None:
+    """At the distance where the prediction says `rate`, simulating the card (640 zone-frames:
+    160 frames of 4 inner zones, or 640 of one) measures the same share within 6 percentage points
+    (sampling error ≈ 2)."""
     prof = dtofsim.load_profile(name)
+    prof = prof.replace(photons__signal_at_1m=prof.photons.signal_at_1m * scale)
     amb = prof.photons.ambient_per_bin if ambient is None else ambient
-    d = predicted_max_range_m(prof, reflectance, rate, ambient_per_bin=amb, start_m=2.0)
+    d = predicted_max_range_m(prof, reflectance, rate, ambient_per_bin=amb, start_m=1.0)
     pred = predict_detection(prof, d, reflectance, ambient_per_bin=amb).rate
-    sim = simulated_detection_rate(prof, d, reflectance, frames=160, ambient_per_bin=amb)
+    frames = 640 // inner_zones(prof).size
+    sim = simulated_detection_rate(prof, d, reflectance, frames=frames, ambient_per_bin=amb)
     assert abs(pred - sim) <= 0.06, (name, d, pred, sim)
 
 

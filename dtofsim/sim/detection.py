@@ -5,9 +5,10 @@ in 90 % of the frames". To turn such figures into a profile (docs/PROFILES.md §
 profile against them, this module predicts the share of frames in which a zone of a profile
 reports a fronto-parallel Lambertian card, with the same physics as `simulate(..., "physical")`:
 
-1. the card's expected histogram per zone from the simulator's own geometry, weighting, pulse and
-   crosstalk (`sample_zones`, `splat_returns`, `clean_histogram`) and its ambient floor
-   (`ambient_per_bin`: ambient·ρ/0.5 + dark, docs/PHYSICS.md §3–6);
+1. the card's expected histogram per zone from the simulator's own geometry, weighting, time
+   offsets, pulse and crosstalk (`sample_zones`, `splat_returns`, `clean_histogram`), its ambient
+   floor (`ambient_per_bin`: ambient·ρ/0.5 + dark) and what the SPADs record of both
+   (`detected_mean`: dead time, pile-up; docs/PHYSICS.md §3–6);
 2. the detection test of docs/PHYSICS.md §7 on Poisson counts of it, in a normal approximation:
    the matched-filtered bins near the peak and the floor estimate are Gaussian with the Poisson
    means and variances; the zone is detected when the largest filtered bin's net counts exceed
@@ -32,9 +33,10 @@ from scipy.stats import norm
 
 from ..frame import Frame, intrinsics_matrix
 from .geometry import zone_rays
-from .histogram import ambient_per_bin, clean_histogram, splat_returns
+from .histogram import ambient_per_bin, clean_histogram, detected_mean, oversample, splat_returns
 from .noise import active as noise_active
 from .noise import random_sigma_m, zone_calibration
+from .peaks import pulse_lag_m
 from .physics import sample_zones
 
 if TYPE_CHECKING:
@@ -157,14 +159,16 @@ class _Test:
 
 def _expected(profile: SensorProfile, distance_m: float, reflectance: float,
               zones: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(signal (Z', B) expected counts, floor (Z',) counts/bin, centroid range (Z',)) of `zones`
-    for the card, through the simulator's own geometry, weighting, pulse and crosstalk."""
+    """(signal (Z', B) expected incident counts, floor (Z',) counts/bin, centroid range (Z',)) of
+    `zones` for the card, through the simulator's own geometry, weighting, time offsets, pulse and
+    crosstalk (what `physics.histogram_returns` does before counting)."""
     frame = facing_card_frame(distance_m, reflectance, profile)
     samples = sample_zones(frame, profile, zone_rays(profile), np.eye(3), np.zeros(3))
     hs = profile.histogram
     z, s = samples.range_m.shape
     zone = np.repeat(np.arange(z), s)
-    returns = splat_returns(zone, samples.range_m.reshape(-1), samples.weight.reshape(-1), z, hs.bins, hs.bin_m)
+    returns = splat_returns(zone, samples.range_m.reshape(-1), samples.weight.reshape(-1), z, hs.bins, hs.bin_m,
+                            hs.zone_offsets_m, oversample(profile))
     expected = clean_histogram(returns, profile).astype(np.float64)[zones]
     fin = np.isfinite(samples.reflectance)
     n_fin = fin.sum(axis=1)
@@ -200,13 +204,20 @@ def _max_exceeds(mean: np.ndarray, cov: np.ndarray, threshold: float, skew: floa
 
 
 def _refined_range_m(f: np.ndarray, floor: float, top: int, bin_m: float) -> float:
-    """The range the peak refinement of docs/PHYSICS.md §7 reads off filtered bins `f`: the
-    log-parabola vertex through the three bins around `top` (neighbours clipped at the ends)."""
+    """The bin coordinate (in metres) the peak refinement of docs/PHYSICS.md §7 reads off filtered
+    bins `f`: the log-parabola vertex through the three bins around `top` (neighbours clipped at
+    the ends); the reported range is this less the histogram's zero (`_zero_m`)."""
     b = f.size
     lm, l0, lp = (math.log(max(float(f[min(max(i, 0), b - 1)]) - floor, 1e-9)) for i in (top - 1, top, top + 1))
     den = lm - 2.0 * l0 + lp
     delta = 0.5 * (lm - lp) / den if den < 0 else 0.0
     return (top + min(max(delta, -0.5), 0.5) + 0.5) * bin_m
+
+
+def _zero_m(hs: Histogram) -> float:
+    """What the detector subtracts from the peak's bin coordinate to report a range: the time
+    offset, a tabulated pulse's mean lag and the device's reference delay (`sim.peaks`)."""
+    return hs.offset_m + pulse_lag_m(hs) + hs.reference_delay_m
 
 
 def _sigma_counts(profile: SensorProfile, floor: float, extra_sigma_m: float, window: float) -> float:
@@ -237,7 +248,9 @@ class _Zone:
 
 def _zone(lam: np.ndarray, centroid_m: float, zone: int, reflectance: float, prof: SensorProfile,
           test: _Test) -> _Zone:
-    """Detection and range-window probabilities of one zone with expected counts `lam` (B,)."""
+    """Detection and range-window probabilities of one zone with expected recorded counts `lam` (B,)
+    (after dead time and pile-up; counted as Poisson, a slight overestimate of the variance under
+    pile-up, where each laser cycle records at most one photon)."""
     hs, ph, rl = prof.histogram, prof.photons, prof.range
     b = lam.size
     mean_f = correlate1d(lam, test.kernel, mode="nearest")
@@ -251,7 +264,8 @@ def _zone(lam: np.ndarray, centroid_m: float, zone: int, reflectance: float, pro
     n_req = float(required_counts(ph.threshold_snr, a_mean, test.window, ph.min_signal))
     extra = float(random_sigma_m(prof.noise, np.array([centroid_m]))[0]) if noise_active(prof) else 0.0
     n_sigma = _sigma_counts(prof, a_mean, extra, test.window)
-    if net <= 0 or centroid_m >= b * hs.bin_m or not math.isfinite(n_sigma):
+    arrival = centroid_m + float(np.broadcast_to(hs.zone_offsets_m, (prof.rows * prof.cols,))[zone])
+    if net <= 0 or arrival >= b * hs.bin_m or not math.isfinite(n_sigma):
         return _Zone(net, n_req, 0.0, 0.0, 0.0)
     t2 = ph.threshold_snr**2
     slope = t2 * test.window / math.sqrt(t2 * t2 + 4.0 * t2 * a_mean * test.window) if n_req > ph.min_signal else 0.0
@@ -293,7 +307,7 @@ def _zone(lam: np.ndarray, centroid_m: float, zone: int, reflectance: float, pro
     def p_window(r_m: float) -> float:
         return float(norm.cdf((rl.max_m - r_m) / sd) - norm.cdf((rl.min_m - r_m) / sd))
 
-    r_mean = _refined_range_m(mean_f, a_mean, top, hs.bin_m) + shift
+    r_mean = _refined_range_m(mean_f, a_mean, top, hs.bin_m) - _zero_m(hs) + shift
     p_in = p_window(r_mean)
     if top >= b - 2:
         # At the histogram's end the refinement's neighbour is clipped: when the last bin is the
@@ -301,7 +315,7 @@ def _zone(lam: np.ndarray, centroid_m: float, zone: int, reflectance: float, pro
         last = np.searchsorted(idx, [b - 2, b - 1])
         cv = cov_f[np.ix_(last, last)]
         p_last = float(norm.sf((mean_f[b - 2] - mean_f[b - 1]) / math.sqrt(max(cv[0, 0] + cv[1, 1] - 2 * cv[0, 1], 1e-18))))
-        p_in = (1.0 - p_last) * p_in + p_last * p_window(b * hs.bin_m + shift)
+        p_in = (1.0 - p_last) * p_in + p_last * p_window(b * hs.bin_m - _zero_m(hs) + shift)
     return _Zone(net, n_req, p_test, p_now, p_in, r_mean, sd)
 
 
@@ -318,9 +332,10 @@ def predict_detection(profile: SensorProfile, distance_m: float, reflectance: fl
     prof = sensor_alone(profile, ambient_per_bin)
     zones = inner_zones(prof) if zones is None else np.asarray(zones, np.int64)
     sig, floor, centroid = _expected(prof, float(distance_m), float(reflectance), zones)
+    lam = detected_mean(sig, floor, prof)  # what the SPADs record: dead time and pile-up
     test = _Test.of(prof.histogram)
     two_frames = prof.firmware.enabled and prof.firmware.consecutive
-    per = [_zone(sig[i] + floor[i], float(centroid[i]), int(zones[i]), float(reflectance), prof, test)
+    per = [_zone(lam[i], float(centroid[i]), int(zones[i]), float(reflectance), prof, test)
            for i in range(zones.size)]
     rate = np.array([z.p_now * z.p_in * (z.p_test if two_frames else 1.0) for z in per])
     return DetectionPrediction(distance_m=float(distance_m), reflectance=float(reflectance), zones=zones,
