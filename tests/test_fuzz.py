@@ -58,6 +58,8 @@ BASE: dict[str, list[str]] = {
     "sensors check": ["{profile}"],
     "sensors fit": ["{capture}", "--base", "vl53l5cx", "--out", "{out}/fit.toml"],
     "sensors list": [],
+    "sensors new": ["x", "--rows", "8", "--cols", "8", "--fov-deg", "45,45", "--max-range-m", "2.45",
+                    "--at-reflectance", "0.17", "--ambient", "dark", "--out", "{out}/new.toml"],
     "sensors show": ["vl53l5cx"],
     "shards convert": ["{shards}", "--compression", "gzip", "--out", "{out}/c"],
     "shards info": ["{shards}"],

@@ -77,6 +77,8 @@ def spearman_rank(x: np.ndarray, y: np.ndarray) -> float:
 DetectorMethod = Callable[[np.ndarray, np.ndarray, np.ndarray, "np.ndarray | None", Mapping[str, Any]], DetectionResult]
 
 DETECTORS: Registry[DetectorMethod] = Registry("detector method")
-"""Method name → function: the paper's `depthor++` (§III-C) and `robust` (docs/DETECTOR.md §6)."""
+"""Method name → function: the paper's `depthor++` (§III-C), `robust` (docs/DETECTOR.md §6) and
+`span` (§7, the pipelines' default)."""
 DETECTORS.add_lazy("depthor++", "dtofsim.detect.method:detect_depthor")
 DETECTORS.add_lazy("robust", "dtofsim.detect.robust:robust_method")
+DETECTORS.add_lazy("span", "dtofsim.detect.span:span_method")
