@@ -127,7 +127,7 @@ class FiniteFloat(click.FloatRange):
 
     name = "float"
 
-    def convert(self, value, param, ctx):  # type: ignore[no-untyped-def]
+    def convert(self, value, param, ctx):
         rv = click.FLOAT.convert(value, param, ctx)
         if not math.isfinite(rv):
             self.fail(f"expected a finite number, got {value!r}", param, ctx)
@@ -144,7 +144,7 @@ class Seed(click.IntRange):
 
         super().__init__(0, SEED_LIMIT - 1)
 
-    def convert(self, value, param, ctx):  # type: ignore[no-untyped-def]
+    def convert(self, value, param, ctx):
         try:
             return super().convert(value, param, ctx)
         except click.BadParameter:
@@ -165,7 +165,7 @@ class Resolution(click.ParamType):
 
     name = "WxH"
 
-    def convert(self, value, param, ctx):  # type: ignore[no-untyped-def]
+    def convert(self, value, param, ctx):
         if isinstance(value, tuple):
             return value
         try:
@@ -182,7 +182,7 @@ class Components(click.ParamType):
 
     name = "LIST"
 
-    def convert(self, value, param, ctx):  # type: ignore[no-untyped-def]
+    def convert(self, value, param, ctx):
         from dtofsim.sim.presets import all_components
 
         if isinstance(value, tuple):

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import click
+
+if TYPE_CHECKING:
+    import numpy as np
 
 from .options import library_error
 
@@ -28,7 +33,7 @@ def _intrinsics(text: str | None):
     return intrinsics_matrix(fx, fy, cx, cy)
 
 
-def _mde_inv(path: str, shape: tuple[int, int], model) -> object:
+def _mde_inv(path: str, shape: tuple[int, int], model) -> np.ndarray:
     """The `--mde-inv` prior: an (H, W) array of finite inverse depth for a model that uses one."""
     import numpy as np
 

@@ -21,6 +21,15 @@ def _table(rows: Sequence[tuple[str, ...]], header: tuple[str, ...]) -> str:
     return "\n".join([line(header), line(tuple("-" * max(w, 4) for w in widths)), *(line(r) for r in rows)])
 
 
+def _one_line(param: click.Parameter, value: str) -> str:
+    """Free text recorded in a profile: one line of printable characters (no NUL, no newline)."""
+    if not value.isprintable():
+        bad = next(ch for ch in value if not ch.isprintable())
+        raise click.BadParameter(f"expected one line of printable text, got {value[:60]!r} (character {bad!r})",
+                                 param=param)
+    return value
+
+
 def _load(name: str):
     try:
         return load_profile(name)
@@ -62,7 +71,12 @@ def check(path: str) -> None:
     """Validate a profile file; exit non-zero with the file, field and expectation if malformed,
     or when one frame at the profile's own camera size cannot be simulated on this machine (the
     limits `simulate` and `generate` apply)."""
-    from dtofsim.generate.resources import ResourceError, available_memory, check_frame, frame_memory_bytes
+    from dtofsim.generate.resources import (
+        ResourceError,
+        available_memory,
+        check_frame,
+        frame_memory_bytes,
+    )
 
     p = _load(path)
     w, h = p.camera.width, p.camera.height
@@ -137,8 +151,8 @@ def _fov_option(fov: str | None, diagonal: float | None, rows: int, cols: int, c
               help="Profile whose documented defaults fill what the figures do not determine.")
 @click.option("--tolerance", type=FiniteFloat(), default=0.1, show_default=True,
               help="Refuse the profile when a figure's predicted range misses the datasheet's by more than this share.")
-@click.option("--reference", default="", help="The datasheet cited in the profile (e.g. 'ST DS14161 Rev 2').")
-@click.option("--description", default="", help="One line describing the sensor (default: made from the figures).")
+@click.option("--reference", default="", callback=lambda c, p, v: _one_line(p, v), help="The datasheet cited in the profile (e.g. 'ST DS14161 Rev 2').")
+@click.option("--description", default="", callback=lambda c, p, v: _one_line(p, v), help="One line describing the sensor (default: made from the figures).")
 @click.option("--simulate", "simulate_frames", type=click.IntRange(0, 100000), default=0, show_default=True,
               help="Also simulate this many frames at each figure and print the measured rate beside the prediction.")
 @click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,

@@ -245,7 +245,6 @@ def preview_index(directory: str | Path, index: int, out_path: str | Path, zone:
     """Preview frame `index` (position in `ShardDataset` order) of a shard directory."""
     from .data import ShardDataset
     from .shards.reader import to_frame, to_measurement
-
     from .shards.schema import SchemaError
 
     ds = ShardDataset(directory)

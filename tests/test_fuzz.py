@@ -73,6 +73,8 @@ DROP_WITH = {("render", "scene_path"): ["--seed", "0"]}
 MAY_ACCEPT = {
     ("detect", "mde_model"): "used only with --prior depth-anything-v2; the baseline's synthetic prior ignores it",
     ("detect", "device"): "used only by --backend torch and Depth Anything; ignored by the baseline",
+    ("sensors new", "reference"): "free text cited in the profile (control characters are refused)",
+    ("sensors new", "description"): "free text recorded in the profile (control characters are refused)",
     ("datasets show", "name"): "any text names an entry; unknown ones fail, which the baseline already does",
 }
 """Parameters whose generated bad value a command may rightly ignore: checked for no traceback,
@@ -132,10 +134,10 @@ class _Payload:
 @pytest.fixture(scope="module")
 def sandbox(tmp_path_factory) -> Iterator[Sandbox]:
     import torch
+    from test_generate_guards import _mount_tmpfs
 
     from dtofsim.model import build
     from dtofsim.model.checkpoint import save_checkpoint
-    from test_generate_guards import _mount_tmpfs
 
     box = Sandbox(tmp_path_factory.mktemp("fuzz"))
     f, i = box.files, box.inputs
@@ -179,9 +181,9 @@ def sandbox(tmp_path_factory) -> Iterator[Sandbox]:
             box.readonly.mkdir()
             box.readonly.chmod(0o555)
     yield box
-    if box.readonly is not None and box.readonly.exists():
-        if subprocess.run(["umount", "-l", str(box.readonly)], capture_output=True).returncode != 0:
-            box.readonly.chmod(0o755)
+    if (box.readonly is not None and box.readonly.exists()
+            and subprocess.run(["umount", "-l", str(box.readonly)], capture_output=True).returncode != 0):
+        box.readonly.chmod(0o755)
 
 
 def leaf_commands() -> dict[str, click.Command]:

@@ -85,7 +85,7 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         raise UnsafeCheckpointError(
             f"checkpoint {path}: refused: it holds a pickled object that is not plain data "
             f"(tensors, numbers, strings), and dtofsim never unpickles code ({first})") from exc
-    except Exception as exc:  # noqa: BLE001 - text or random bytes: KeyError(101), RuntimeError, BadZipFile, ...
+    except Exception as exc:  # text or random bytes: KeyError(101), RuntimeError, BadZipFile, ...
         detail = f"{type(exc).__name__}: {exc}" if isinstance(exc, KeyError | IndexError | TypeError) else str(exc)
         raise ValueError(f"checkpoint {path}: not a readable torch checkpoint ({detail})") from exc
     if not isinstance(state, dict) or "model" not in state or "model_config" not in state:
