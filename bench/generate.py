@@ -269,6 +269,8 @@ def unchecked_copy(src: Path, dst: Path) -> None:
                 g.attrs[key] = value
         g.attrs["schema_version"] = "1.0"
         for name, ds in f.items():
+            if name == "strings_sha256":  # schema 1.2's string checksum: the 1.0 layout has none
+                continue
             if ds.dtype.kind == "O":
                 g.create_dataset(name, data=ds.asstr()[()], dtype=h5py.string_dtype("utf-8"), track_times=False)
                 continue
@@ -280,12 +282,14 @@ def unchecked_copy(src: Path, dst: Path) -> None:
 
 
 def read_cost(checked_dir: Path, tmp: Path, n: int, reps: int = 15) -> None:
-    """Issue 14: the content checks on read (Fletcher-32 on every chunk, attrs_sha256 on open)
-    against the same shard without them; passes interleaved, best of `reps` each."""
+    """Issue 14: the content checks on read (Fletcher-32 on every chunk, attrs_sha256 on open,
+    from schema 1.2 strings_sha256 on every string read) against the same shard without them;
+    passes interleaved, best of `reps` each."""
     import h5py
 
     from dtofsim.data import ShardDataset
     from dtofsim.shards.manifest import Manifest, file_sha256
+    from dtofsim.shards.schema import SCHEMA_VERSION
 
     plain = tmp / "io-dir-unchecked"
     plain.mkdir()
@@ -315,7 +319,7 @@ def read_cost(checked_dir: Path, tmp: Path, n: int, reps: int = 15) -> None:
             t_checked.append(best(lambda f=fn: f(checked_dir), 1))
             t_plain.append(best(lambda f=fn: f(plain), 1))
         a, b = min(t_checked), min(t_plain)
-        print(f"read cost of the content checks, {label}: {n / a:.1f} frames/s checked (schema 1.1) vs "
+        print(f"read cost of the content checks, {label}: {n / a:.1f} frames/s checked (schema {SCHEMA_VERSION}) vs "
               f"{n / b:.1f} unchecked (1.0 layout): {a / b:.3f}x the time (goal <= 1.10x)")
 
 

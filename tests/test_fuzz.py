@@ -344,14 +344,18 @@ def _selected(box: Sandbox) -> list[Case]:
     return cheap + [heavy[k] for k in pick]
 
 
-def test_fuzz_every_sub_command(sandbox, monkeypatch, capfd):
+@pytest.mark.parametrize("command", sorted(BASE))
+def test_fuzz_every_sub_command(command, sandbox, monkeypatch, capfd):
+    """One sub-command's cases (parametrized so that `-n 2` spreads the fuzz over both workers)."""
     monkeypatch.chdir(sandbox.work)
     monkeypatch.setenv("DTOFSIM_DATASETS", str(REPO / "datasets.toml"))
     commands = leaf_commands()
     failures: list[str] = []
     ran = accepted = 0
     for n, case in enumerate(_selected(sandbox)):
-        out = sandbox.outs / f"case-{n:04d}"
+        if case.command != command:
+            continue
+        out = sandbox.outs / f"{command.replace(' ', '-')}-{n:04d}"
         out.mkdir()
         cmd = commands[case.command]
         if case.command in WRITES_INTO_INPUT:
@@ -385,7 +389,6 @@ def test_fuzz_every_sub_command(sandbox, monkeypatch, capfd):
         if not may_accept and not _names_input(lines[-1], case, param):
             failures.append(f"{label}: the error names neither the input nor its value: {lines[-1][:200]!r}")
     capfd.readouterr()
-    print(f"fuzz seed {SEED}: {ran} cases over {len(commands)} sub-commands, {len(failures)} failures, "
-          f"{accepted} accepted where allowed")
+    print(f"fuzz seed {SEED}: {ran} cases of {command!r}, {len(failures)} failures, {accepted} accepted where allowed")
     assert not failures, f"{len(failures)} of {ran} fuzz cases failed:\n" + "\n".join(failures[:60])
 

@@ -20,7 +20,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 RECORDS = {"dtofsim.frame", "dtofsim.profile", "dtofsim.measurement", "dtofsim.labels", "dtofsim.materials"}
-BELOW_RECORDS = {"dtofsim.fields", "dtofsim.registry"}
+BELOW_RECORDS = {"dtofsim.fields", "dtofsim.registry", "dtofsim.tomlfile"}
 DISCOVERY = "dtofsim.registry"
 STATIC_IMPORTLIB = {"importlib.metadata", "importlib.resources"}  # reading metadata and data files
 
