@@ -94,7 +94,8 @@ def _command_line(ctx: click.Context) -> str:
 @click.option("--frames", type=int, default=None, help="number of frames to generate. [required]")
 @click.option("--seed", type=int, default=None, help="root seed; frame i uses SeedSequence([seed, i]). [required]")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
-              help="output directory (shards + manifest.json). [required]")
+              help="output directory (shards + manifest.json), or an object store's URL such as s3://BUCKET/PREFIX "
+                   "(needs dtofsim[s3]; README \"Clusters and object stores\"). [required]")
 @click.option("--resolution", callback=parse_resolution, default=None,
               help="WxH of the frames [default: 640x480 for rendered sources, native for datasets].")
 @click.option("--shard-size", type=int, default=32, show_default=True, help="frames per shard file.")
@@ -123,6 +124,7 @@ def generate(config, sensor, source, frames, seed, out_dir, resolution, shard_si
     from a job file (--config, README "Job files")."""
     from dtofsim.generate.job import GenerateSpec, ResumeError, run_generate, summary
     from dtofsim.generate.jobfile import canonical_command, resolved_job
+    from dtofsim.shards.store import is_url
 
     ctx = click.get_current_context()
     resolved_from_file = config is not None
@@ -142,7 +144,8 @@ def generate(config, sensor, source, frames, seed, out_dir, resolution, shard_si
     if config is not None and ctx.get_parameter_source("out_dir") not in (
             ParameterSource.COMMANDLINE, ParameterSource.ENVIRONMENT):
         # the folder comes from the job file (relative to the file's own folder): say so before writing
-        click.echo(f"dtofsim generate: writing to {Path(out_dir).resolve()} (`out` in {config})", err=True)
+        shown = out_dir if is_url(out_dir) else Path(out_dir).resolve()
+        click.echo(f"dtofsim generate: writing to {shown} (`out` in {config})", err=True)
     if preset is not None and components is not None:
         raise click.UsageError("--preset and --components are exclusive: --components selects the realism "
                                "components on top of the physical model of the default preset")

@@ -9,24 +9,39 @@ import click
 from .options import RegistryChoice, compressions, library_error
 
 
+class ShardLocation(click.ParamType):
+    """A shard directory that exists, or an object store's URL (checked when it is read)."""
+
+    name = "DIR|URL"
+
+    def convert(self, value, param, ctx):
+        if "://" in str(value):
+            return str(value)
+        return click.Path(exists=True, file_okay=False).convert(value, param, ctx)
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 def shards() -> None:
     """Inspect shard directories written by `dtofsim generate`."""
 
 
 @shards.command()
-@click.argument("directory", type=click.Path(exists=True, file_okay=False))
+@click.argument("directory", type=ShardLocation())
 @click.option("--quick", is_flag=True, help="check sizes and file checksums only, not the array checksums.")
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON.")
 def verify(directory: str, quick: bool, as_json: bool) -> None:
-    """Check every shard in DIRECTORY against manifest.json and the schema; exit 1 on any problem.
+    """Check every shard in DIRECTORY (a folder or an object store's URL) against manifest.json and
+    the schema; exit 1 on any problem.
 
     Names each missing, truncated, corrupt, foreign or unfinished file.
     """
     from dtofsim.shards.integrity import report_dict
     from dtofsim.shards.integrity import verify as run_verify
 
-    report = run_verify(directory, deep=not quick)
+    try:
+        report = run_verify(directory, deep=not quick)
+    except ValueError as exc:  # a malformed URL, a missing extra (dtofsim.shards.store.StoreError)
+        raise click.ClickException(str(exc)) from exc
     if as_json:
         click.echo(json.dumps(report_dict(report), indent=2))
     else:
@@ -41,10 +56,11 @@ def verify(directory: str, quick: bool, as_json: bool) -> None:
 
 
 @shards.command()
-@click.argument("directory", type=click.Path(exists=True, file_okay=False))
+@click.argument("directory", type=ShardLocation())
 @click.option("--json", "as_json", is_flag=True, help="print the summary as JSON.")
 def info(directory: str, as_json: bool) -> None:
-    """Summarise DIRECTORY: frames, sensor, preset, sizes and per-frame shapes."""
+    """Summarise DIRECTORY (a folder or an object store's URL): frames, sensor, preset, sizes and
+    per-frame shapes."""
     from dtofsim.shards.integrity import info as run_info
 
     try:

@@ -25,8 +25,8 @@ from torch.utils.data import default_collate as _default_collate
 from .labels import OUTSIDE_FOV
 from .measurement import sparse_map
 from .seeds import epoch_seed
-from .shards.manifest import Manifest
-from .shards.reader import attrs_dict, open_shard, parse_components, read_frame, to_frame
+from .shards.reader import attrs_dict, open_shard, open_stored_shard, parse_components, read_frame, to_frame
+from .shards.store import LocalStore, RemoteStore, open_store
 
 __all__ = ["ShardDataset", "SensorBatchSampler", "collate_mixed", "epoch_seed"]
 
@@ -65,7 +65,11 @@ class ShardDataset(Dataset):
     (equal to the job's frame index when the directory is complete).
 
     Args:
-        root: a directory written by `dtofsim generate` (its manifest lists the shards).
+        root: a directory written by `dtofsim generate` (its manifest lists the shards), or an
+            object store's URL (`s3://bucket/prefix`, dtofsim.shards.store).
+        cache_dir: for an object store, a local folder to keep each shard in once downloaded
+            (named by its SHA-256, checked against the manifest before use); without it frames
+            are read through ranged requests (docs/SHARDS.md §8 compares the two).
         resimulate: simulate the zones online from the stored GT instead of reading them.
         epoch: the epoch for `resimulate` (or call `set_epoch`); ignored otherwise.
         preset, components: override the stored simulation settings when re-simulating.
@@ -73,9 +77,13 @@ class ShardDataset(Dataset):
     """
 
     def __init__(self, root: str | Path, *, resimulate: bool = False, epoch: int = 0, preset: str | None = None,
-                 components: tuple[str, ...] | None = None, transform: Callable[[dict], dict] | None = None) -> None:
-        self.root = Path(root)
-        man = Manifest.load(self.root)
+                 components: tuple[str, ...] | None = None, transform: Callable[[dict], dict] | None = None,
+                 cache_dir: str | Path | None = None) -> None:
+        self.store = open_store(root)
+        self.root: Path | str = self.store.root if isinstance(self.store, LocalStore) else self.store.location
+        self.cache_dir = None if cache_dir is None else Path(cache_dir)
+        man = self.store.load_manifest()
+        self._sha256 = {name: rec.sha256 for name, rec in man.shards.items()}
         if not man.shards:
             raise ValueError(f"{self.root}: the manifest lists no finished shards")
         self._names = sorted(man.shards)
@@ -89,7 +97,7 @@ class ShardDataset(Dataset):
         self.transform = transform
         self._files: dict[str, Any] = {}
         self._pid: int | None = None
-        first = open_shard(self.root / self._names[0])
+        first = self._open(self._names[0])
         with first:
             attrs = attrs_dict(first)
         self.attrs = attrs
@@ -120,8 +128,13 @@ class ShardDataset(Dataset):
             self._files, self._pid = {}, os.getpid()
         f = self._files.get(name)
         if f is None:
-            f = self._files[name] = open_shard(self.root / name)
+            f = self._files[name] = self._open(name)
         return f
+
+    def _open(self, name: str) -> Any:
+        if isinstance(self.store, RemoteStore) and self.cache_dir is not None:
+            return open_shard(self.store.cached_copy(name, self._sha256[name], self.cache_dir))
+        return open_stored_shard(self.store, name)
 
     def locate(self, index: int) -> tuple[str, int]:
         """(shard file name, frame within it) of a global index."""

@@ -4,8 +4,10 @@
 and writes every missing shard (`shard`) as one task of the executor (`dtofsim.executor`: inline,
 a spawn process pool, or Ray), with one progress bar. A shard's arrays depend only on (root seed,
 shard index, inputs, options), so any `--workers` or `--engine` writes the same content (the
-`command` attribute is the only difference); with Ray the output directory must be on storage
-every node sees.
+`command` attribute is the only difference). `out_dir` is a folder or an object store's URL
+(`s3://bucket/prefix`, dtofsim.shards.store): there each task stages its shard on its own node,
+checks it and uploads it, so Ray nodes need no shared file system; with a folder and Ray, the
+folder must be on storage every node sees.
 """
 
 from __future__ import annotations
@@ -17,11 +19,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ..diskspace import translate_enospc
 from ..executor import check_engine, run_tasks
 from ..progress import Progress
-from ..shards.lock import directory_lock
-from ..shards.manifest import MANIFEST_NAME, Manifest, ShardRecord
+from ..shards.manifest import Manifest, ShardRecord
+from ..shards.store import LocalStore, Store, open_store
 from ..sources import source_kind
 from .plausibility import warn_once
 from .resume import (
@@ -31,6 +32,7 @@ from .resume import (
     check_source_length,
     make_dir,
     prepare,
+    save_manifest,
 )
 from .shard import shard_attrs, shard_task, worker_setup, write_shard
 from .spec import DEFAULT_SHARD_SIZE, GenerateSpec
@@ -48,14 +50,18 @@ def run_generate(spec: GenerateSpec, out_dir: str | Path, *, workers: int = 1, e
     check_engine(engine, workers)
     if str(out_dir).strip() == "":
         raise ValueError("out_dir: empty path; name the output directory (out_dir='.' for the current one)")
-    out = Path(out_dir)
+    store = open_store(out_dir)
     command = command if command is not None else shlex.join(sys.argv)
     check_source_length(spec)
-    check_resources(spec, out, workers, resume)
-    make_dir(out)
+    check_resources(spec, store, workers, resume)
+    if isinstance(store, LocalStore):
+        make_dir(store.root)
+    else:
+        store.check_reachable()
+    out = store.location
     try:
-        with directory_lock(out, command):
-            return _run_locked(spec, out, workers, engine, address, resume, command, progress, resolved_job)
+        with store.lock(command):
+            return _run_locked(spec, store, workers, engine, address, resume, command, progress, resolved_job)
     except PermissionError as err:
         raise OutputError(f"out_dir {out}: cannot write {err.filename or out} ({err.strerror})") from err
     except OSError as err:
@@ -64,21 +70,20 @@ def run_generate(spec: GenerateSpec, out_dir: str | Path, *, workers: int = 1, e
         raise
 
 
-def _run_locked(spec: GenerateSpec, out: Path, workers: int, engine: str, address: str | None, resume: bool,
+def _run_locked(spec: GenerateSpec, store: Store, workers: int, engine: str, address: str | None, resume: bool,
                 command: str, progress: bool, resolved_job: dict[str, Any] | None = None) -> Manifest:
-    man, todo = prepare(spec, out, resume, command)
+    man, todo = prepare(spec, store, resume, command)
     if resolved_job is not None and man.resolved_job != resolved_job:
         man.resolved_job = resolved_job
-        with translate_enospc(out / MANIFEST_NAME):
-            man.save(out)
+        save_manifest(store, man)
     bar = Progress(spec.frames, initial=man.frames_done, enabled=progress)
 
     def done(rec: ShardRecord) -> None:
         man.shards[rec.name] = rec
-        with translate_enospc(out / MANIFEST_NAME):
-            man.save(out)
+        save_manifest(store, man)
 
-    target = str(out.resolve()) if engine == "ray" else str(out)  # Ray tasks may run on another node
+    # Ray tasks may run on another node: an absolute path (shared storage) or the store's URL
+    target = str(store.root.resolve()) if isinstance(store, LocalStore) and engine == "ray" else store.location
     try:
         run_tasks(shard_task, [(spec, target, index, command) for index in todo], on_result=done, engine=engine,
                   workers=workers, address=address, bar=bar, units=lambda rec: rec.frames,

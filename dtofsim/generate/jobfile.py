@@ -34,7 +34,8 @@ _PATH_KEYS = ("out", "datasets_file")
 def _resolve_paths(data: dict[str, Any], base: Path) -> dict[str, Any]:
     out = dict(data)
     for key in _PATH_KEYS:
-        if isinstance(out.get(key), str) and out[key] and not Path(out[key]).expanduser().is_absolute():
+        if isinstance(out.get(key), str) and out[key] and "://" not in out[key] \
+                and not Path(out[key]).expanduser().is_absolute():  # an object store's URL stays as it is
             out[key] = str((base / out[key]).resolve())
     source = out.get("source")
     if isinstance(source, str) and source.startswith("scene:"):

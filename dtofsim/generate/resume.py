@@ -8,11 +8,12 @@ import os
 from pathlib import Path
 
 from ..diskspace import translate_enospc
-from ..shards.manifest import MANIFEST_NAME, TEMP_GLOB, Manifest, file_sha256, job_id, shard_name
+from ..shards.manifest import MANIFEST_NAME, TEMP_GLOB, Manifest, job_id, shard_name
+from ..shards.store import LocalStore, Store, staging_dir
 from .shard import _context
 from .spec import GenerateSpec
 
-__all__ = ["OutputError", "ResumeError", "check_resources", "check_source_length", "make_dir", "prepare"]
+__all__ = ["OutputError", "ResumeError", "check_resources", "check_source_length", "make_dir", "prepare", "save_manifest"]
 
 
 class ResumeError(ValueError):
@@ -46,37 +47,43 @@ def _frame_size(spec: GenerateSpec) -> tuple[int, int]:
     return int(frame.width), int(frame.height)
 
 
-def check_resources(spec: GenerateSpec, out: Path, workers: int, resume: bool) -> None:
-    """Refuse, before anything is written, a job that cannot fit (dtofsim.generate.resources)."""
+def check_resources(spec: GenerateSpec, store: Store, workers: int, resume: bool) -> None:
+    """Refuse, before anything is written, a job that cannot fit (dtofsim.generate.resources): on
+    an object store, the shards that `workers` tasks stage at once must fit the local staging folder."""
     from ..profile import load_profile
     from .resources import MAX_COMPRESSION, check_disk, check_memory, frame_stored_bytes
 
     profile = load_profile(spec.sensor)
     w, h = _frame_size(spec)
     left, per_frame, measured = spec.frames, frame_stored_bytes(profile, w, h, spec.keep_histogram) / MAX_COMPRESSION, False
-    if resume and (out / MANIFEST_NAME).is_file():
+    if resume and store.is_file(MANIFEST_NAME):
         try:
-            man = Manifest.load(out)
+            man = store.load_manifest()
         except ValueError:
             man = None  # prepare reports it
         if man is not None and man.shards:
             left = max(0, spec.frames - man.frames_done)
             per_frame, measured = sum(r.bytes for r in man.shards.values()) / man.frames_done, True
-    check_disk(out, left, per_frame, measured=measured)
-    check_memory(profile, w, h, min(spec.shard_size, spec.frames), min(workers, spec.num_shards), spec.keep_histogram)
+    processes = min(workers, spec.num_shards)
+    if isinstance(store, LocalStore):
+        check_disk(store.root, left, per_frame, measured=measured)
+    else:
+        check_disk(staging_dir(), min(left, spec.shard_size * processes), per_frame, measured=measured)
+    check_memory(profile, w, h, min(spec.shard_size, spec.frames), processes, spec.keep_histogram)
 
 
-def prepare(spec: GenerateSpec, out: Path, resume: bool, command: str) -> tuple[Manifest, list[int]]:
+def prepare(spec: GenerateSpec, store: Store, resume: bool, command: str) -> tuple[Manifest, list[int]]:
     """Load or start the manifest; return the shard indices still to write."""
     from ..profile import load_profile
 
     profile = load_profile(spec.sensor)
     job = spec.job(profile)
-    existing = sorted(p.name for p in out.glob("shard-*.h5"))
-    if (out / MANIFEST_NAME).exists():
+    out = store.location
+    existing = store.names("shard-*.h5")
+    if store.is_file(MANIFEST_NAME):
         if not resume:
             raise ResumeError(f"{out}: already holds a dtofsim job ({MANIFEST_NAME}); pass resume=True to finish it, or choose another `out_dir`")
-        man = Manifest.load(out)
+        man = store.load_manifest()
         if man.job_id != job_id(job):
             diff = sorted(k for k in set(job) | set(man.job) if job.get(k) != man.job.get(k))
             detail = ", ".join(f"{k}: {man.job.get(k)!r} there, {job.get(k)!r} now" for k in diff)
@@ -85,20 +92,29 @@ def prepare(spec: GenerateSpec, out: Path, resume: bool, command: str) -> tuple[
         raise ResumeError(f"{out}: holds shard files ({existing[0]}, ...) but no {MANIFEST_NAME}; choose an empty `out_dir`")
     else:
         man = Manifest(job=job, frames_total=spec.frames, shard_size=spec.shard_size)
-    for tmp in out.glob(TEMP_GLOB):  # left by a killed run (we hold the lock); never a finished shard
-        tmp.unlink()
+    if isinstance(store, LocalStore):  # left by a killed run (we hold the lock); never a finished shard
+        for tmp in store.root.glob(TEMP_GLOB):
+            tmp.unlink()
     todo = []
     for index in range(spec.num_shards):
         name = shard_name(index)
-        rec, path = man.shards.get(name), out / name
-        if rec is not None and path.is_file() and path.stat().st_size == rec.bytes and file_sha256(path) == rec.sha256:
+        rec = man.shards.get(name)
+        if rec is not None and store.holds(rec):
             continue
         man.shards.pop(name, None)
         todo.append(index)
     man.commands.append(command)
-    with translate_enospc(out / MANIFEST_NAME):
-        man.save(out)
+    save_manifest(store, man)
     return man, todo
+
+
+def save_manifest(store: Store, man: Manifest) -> None:
+    """Replace the directory's manifest (a full local disk becomes DiskFullError naming it)."""
+    if isinstance(store, LocalStore):
+        with translate_enospc(store.path(MANIFEST_NAME)):
+            store.save_manifest(man)
+    else:
+        store.save_manifest(man)
 
 
 def check_source_length(spec: GenerateSpec) -> None:

@@ -9,6 +9,8 @@ with `simulate(seed=root, sample_id=i)` (`dtofsim.seeds`), so a shard's arrays d
 from __future__ import annotations
 
 import os
+import socket
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -16,7 +18,9 @@ from typing import Any
 from ..executor import in_worker, notify, progress
 from ..seeds import transient_seed
 from ..shards.manifest import ShardRecord, job_id, shard_name
+from ..shards.integrity import verify_file
 from ..shards.reader import format_components
+from ..shards.store import open_store, staging_dir
 from ..shards.writer import ShardWriter, frame_record
 from ..sources import open_source
 from .plausibility import implausible, warn_once, warned, warned_set
@@ -78,14 +82,31 @@ def shard_attrs(spec: GenerateSpec, profile: Any, index: int, command: str) -> d
 
 def write_shard(spec: GenerateSpec, out_dir: str | Path, index: int, command: str = "",
                 on_frame: Callable[[int], None] | None = None) -> ShardRecord:
-    """Render, simulate and write shard `index`; returns its manifest record."""
+    """Render, simulate and write shard `index` into `out_dir` (a folder, or an object store's
+    URL: dtofsim.shards.store); returns its manifest record."""
+    store = open_store(out_dir)
+    if not store.remote:
+        return _write(spec, store.path(shard_name(index)), index, command, on_frame)
+    # an object store: write into a staging folder on this worker, check the file, upload it whole
+    with tempfile.TemporaryDirectory(prefix="dtofsim-stage-", dir=staging_dir()) as tmp:
+        rec = _write(spec, Path(tmp) / shard_name(index), index, command, on_frame)
+        problem = verify_file(Path(tmp) / rec.name, rec)
+        if problem is not None:
+            raise RuntimeError(f"{store.where(rec.name)}: the shard written on {socket.gethostname()} failed its "
+                               f"check before upload ({problem}); nothing was uploaded")
+        store.upload(Path(tmp) / rec.name, rec.name, rec.sha256)
+    return rec
+
+
+def _write(spec: GenerateSpec, path: Path, index: int, command: str,
+           on_frame: Callable[[int], None] | None) -> ShardRecord:
     from ..sim.baselines.prep import prepare_frame
     from ..sim.simulate import simulate
 
     profile, source = _context(spec)
     first, end = spec.shard_range(index)
     attrs = shard_attrs(spec, profile, index, command)
-    with ShardWriter(Path(out_dir) / shard_name(index), end - first, attrs, spec.compression) as writer:
+    with ShardWriter(path, end - first, attrs, spec.compression) as writer:
         for i in range(first, end):
             frame, frame_seed = source.frame(i)
             frame = prepare_frame(spec.preset, frame)  # a baseline's own GT pre-processing, if any

@@ -14,16 +14,18 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .manifest import MANIFEST_NAME, TEMP_GLOB, Manifest, ShardRecord, file_sha256, shard_name
+from .manifest import MANIFEST_NAME, TEMP_GLOB, Manifest, ShardRecord, check_shard_name, file_sha256, shard_name
 from .reader import (
     attrs_dict,
     content_checksum,
     open_shard,
+    open_stored_shard,
     read_frame,
     to_frame,
     to_measurement,
 )
 from .schema import DATASETS, SCHEMA_VERSION, SchemaError
+from .store import Store, open_store
 from .writer import ShardWriter, frame_record
 
 __all__ = [
@@ -43,6 +45,7 @@ __all__ = [
     "to_frame",
     "to_measurement",
     "verify",
+    "verify_file",
 ]
 
 
@@ -71,31 +74,44 @@ class VerifyReport:
         return not self.problems
 
 
-def _foreign(path: Path, man: Manifest) -> str | None:
+def _foreign(path: Path, job: str) -> str | None:
     """Why a file that fails its checksum is another job's shard, or None."""
     try:
         with open_shard(path) as f:
             other = attrs_dict(f).get("job_id")
     except Exception:
         return None
-    return None if other == man.job_id else f"a shard of job {str(other)[:12]}, not this directory's {man.job_id[:12]}"
+    return None if other == job else f"a shard of job {str(other)[:12]}, not this directory's {job[:12]}"
 
 
-def _check_one(out: Path, rec: ShardRecord, man: Manifest, deep: bool) -> Problem | None:
+def _check_one(store: Store, rec: ShardRecord, man: Manifest, deep: bool) -> Problem | None:
     """The one problem of a listed shard, or None; whatever the damage, never raises."""
     try:
-        return _check_listed(out, rec, man, deep)
+        if not store.is_file(rec.name):
+            return Problem(rec.name, "missing", "listed in the manifest but the file is absent")
+        with store.local_file(rec.name) as path:  # an object store's shard: downloaded once, then as local
+            return _check_listed(path, rec, man.job_id, deep)
     except Exception as err:
         return Problem(rec.name, "corrupt", f"unreadable ({type(err).__name__}: {err})")
 
 
-def _check_listed(out: Path, rec: ShardRecord, man: Manifest, deep: bool) -> Problem | None:
-    path = out / rec.name
+def verify_file(path: Path, rec: ShardRecord) -> Problem | None:
+    """The problem of one shard file against its record (size, file SHA-256, schema, attribute and
+    array checksums), or None: a worker checks the shard it staged before uploading it."""
+    try:
+        with open_shard(path) as f:
+            job = str(attrs_dict(f).get("job_id"))
+        return _check_listed(path, rec, job, deep=True)
+    except Exception as err:
+        return Problem(rec.name, "corrupt", f"unreadable ({type(err).__name__}: {err})")
+
+
+def _check_listed(path: Path, rec: ShardRecord, job: str, deep: bool) -> Problem | None:
     if not path.is_file():
         return Problem(rec.name, "missing", "listed in the manifest but the file is absent")
     size = path.stat().st_size
     if size != rec.bytes or file_sha256(path) != rec.sha256:
-        why = _foreign(path, man)
+        why = _foreign(path, job)
         if why is not None:
             return Problem(rec.name, "foreign", why)
         if size < rec.bytes:
@@ -109,8 +125,8 @@ def _check_listed(out: Path, rec: ShardRecord, man: Manifest, deep: bool) -> Pro
         return Problem(rec.name, "corrupt", str(err))
     with f:
         attrs = attrs_dict(f)
-        if attrs.get("job_id") != man.job_id:
-            return Problem(rec.name, "foreign", f"job_id {str(attrs.get('job_id'))[:12]} is not this directory's {man.job_id[:12]}")
+        if attrs.get("job_id") != job:
+            return Problem(rec.name, "foreign", f"job_id {str(attrs.get('job_id'))[:12]} is not this directory's {job[:12]}")
         if int(attrs["shard_index"]) != rec.index or int(attrs["num_frames"]) != rec.frames:
             return Problem(rec.name, "foreign", f"holds shard {attrs['shard_index']} ({attrs['num_frames']} frames), listed as {rec.index} ({rec.frames})")
         if deep:
@@ -123,55 +139,73 @@ def _check_listed(out: Path, rec: ShardRecord, man: Manifest, deep: bool) -> Pro
     return None
 
 
-def verify(directory: str | Path, *, deep: bool = True) -> VerifyReport:
-    """Check a shard directory against its manifest and the schema (see module docstring)."""
-    out = Path(directory)
-    report = VerifyReport(str(out))
+def _foreign_unlisted(store: Store, name: str, job: str) -> str | None:
+    """`_foreign` of an unlisted `*.h5` file; on an object store only for plain shard names (the
+    store joins no other name to the directory)."""
+    if store.remote:
+        try:
+            check_shard_name(name)
+        except ValueError:
+            return None
     try:
-        man, record_problems = Manifest.load_lenient(out)
+        with store.local_file(name) as path:
+            return _foreign(path, job)
+    except Exception:
+        return None
+
+
+def verify(directory: str | Path | Store, *, deep: bool = True) -> VerifyReport:
+    """Check a shard directory (a folder or an object store's URL) against its manifest and the
+    schema (see module docstring); an object store's shards are downloaded one at a time."""
+    store = open_store(directory)
+    report = VerifyReport(store.location)
+    try:
+        man, record_problems = store.load_manifest(lenient=True)
     except (FileNotFoundError, ValueError, OSError) as err:
         report.problems.append(Problem(MANIFEST_NAME, "missing" if isinstance(err, FileNotFoundError) else "corrupt", str(err)))
-        for path in sorted(out.glob("*.h5")):
-            report.problems.append(Problem(path.name, "unfinished", "no readable manifest lists it"))
+        for name in store.names("*.h5"):
+            report.problems.append(Problem(name, "unfinished", "no readable manifest lists it"))
         return report
     for text in record_problems:
         report.problems.append(Problem(MANIFEST_NAME, "corrupt", text))
     malformed = {n for n in (t.split("'")[1] for t in record_problems if t.startswith("shards['"))}
+    present = set(store.names("*.h5"))
     for index in range(man.num_shards):
         name = shard_name(index)
         rec = man.shards.get(name)
         if rec is None:
             if name in malformed:
                 state = "its manifest record is malformed (see manifest.json above), so the file cannot be checked"
-            elif (out / name).exists():
+            elif name in present:
                 state = "file present but not listed (its run was interrupted)"
             else:
                 state = "not written yet"
             report.problems.append(Problem(name, "unfinished", f"{state}; `dtofsim generate ... --resume` writes it"))
             continue
         report.checked += 1
-        problem = _check_one(out, rec, man, deep)
+        problem = _check_one(store, rec, man, deep)
         if problem is not None:
             report.problems.append(problem)
     expected = {shard_name(i) for i in range(man.num_shards)}
-    for path in sorted(out.glob("*.h5")):
-        if path.name not in expected and path.name not in man.shards:
-            why = _foreign(path, man) or "not listed in the manifest"
-            report.problems.append(Problem(path.name, "foreign", why))
+    for name in sorted(present):
+        if name not in expected and name not in man.shards:
+            why = _foreign_unlisted(store, name, man.job_id) or "not listed in the manifest"
+            report.problems.append(Problem(name, "foreign", why))
     for name in sorted(set(man.shards) - expected):
         report.problems.append(Problem(name, "foreign", "listed in the manifest but outside the job's shard range"))
-    for tmp in sorted(out.glob(TEMP_GLOB)):
-        report.warnings.append(f"{tmp.name}: temp file of an interrupted run (never read; `dtofsim generate ... --resume` removes it)")
+    for tmp in store.names(TEMP_GLOB):
+        report.warnings.append(f"{tmp}: temp file of an interrupted run (never read; `dtofsim generate ... --resume` removes it)")
     return report
 
 
-def info(directory: str | Path) -> dict[str, Any]:
-    """A summary of a shard directory: frames, sensor, preset, sizes, shapes."""
-    out = Path(directory)
-    man = Manifest.load(out)
+def info(directory: str | Path | Store) -> dict[str, Any]:
+    """A summary of a shard directory (a folder or an object store's URL): frames, sensor,
+    preset, sizes, shapes."""
+    store = open_store(directory)
+    man = store.load_manifest()
     job = man.job
     summary: dict[str, Any] = {
-        "directory": str(out),
+        "directory": store.location,
         "job_id": man.job_id,
         "sensor": job.get("sensor_name", job.get("sensor")),
         "source": job.get("source"),
@@ -189,10 +223,10 @@ def info(directory: str | Path) -> dict[str, Any]:
         "dtofsim_version": job.get("dtofsim_version"),
     }
     summary["bytes_per_frame"] = summary["bytes"] / man.frames_done if man.frames_done else None
-    first = next((out / n for n in sorted(man.shards) if (out / n).is_file()), None)
+    first = next((n for n in sorted(man.shards) if store.is_file(n)), None)
     if first is not None:
         try:
-            with open_shard(first) as f:
+            with open_stored_shard(store, first) as f:
                 summary["datasets"] = {
                     name: {"shape_per_frame": list(f[name].shape[1:]), "dtype": str(f[name].dtype)}
                     for name in DATASETS if name in f
@@ -210,10 +244,10 @@ def report_dict(report: VerifyReport) -> dict[str, Any]:
 
 def iter_frames(directory: str | Path) -> Any:
     """Yield (global index, record dict) over every listed shard in order (for small tools)."""
-    out = Path(directory)
-    man = Manifest.load(out)
+    store = open_store(directory)
+    man = store.load_manifest()
     for name in sorted(man.shards):
         rec = man.shards[name]
-        with open_shard(out / name) as f:
+        with open_stored_shard(store, name) as f:
             for i in range(rec.frames):
                 yield rec.first_frame + i, read_frame(f, i)

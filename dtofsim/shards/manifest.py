@@ -219,8 +219,14 @@ class Manifest:
         path = Path(directory) / MANIFEST_NAME
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no manifest (is this a dtofsim shard directory?)")
+        return cls.parse_lenient(path.read_bytes(), str(path))
+
+    @classmethod
+    def parse_lenient(cls, raw: bytes, path: str) -> tuple[Manifest, list[str]]:
+        """`load_lenient` of a manifest's bytes; `path` names it in messages (a file, or an
+        object store's key: dtofsim.shards.store)."""
         try:
-            data = json.loads(path.read_bytes().decode("utf-8"))
+            data = json.loads(raw.decode("utf-8"))
         except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as err:
             raise ValueError(f"{path}: not valid JSON ({err})") from err
         if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import h5py
 import numpy as np
@@ -26,9 +26,10 @@ from .schema import (
     SchemaError,
     check_version,
 )
+from .store import Store
 from .writer import ContentHasher, attrs_digest
 
-__all__ = ["attrs_dict", "format_components", "parse_components", "content_checksum", "open_shard", "read_frame",
+__all__ = ["attrs_dict", "format_components", "parse_components", "content_checksum", "open_shard", "open_stored_shard", "read_frame",
            "to_frame", "to_measurement", "validate"]
 
 READ_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError, UnicodeDecodeError)
@@ -121,23 +122,49 @@ def _validate(f: h5py.File, where: str) -> None:
                 raise SchemaError(f"{where}: dataset {name!r} has {dim}={size}, other datasets have {sizes[dim]}")
 
 
-def open_shard(path: str | Path, cache_bytes: int = CACHE_BYTES) -> h5py.File:
-    """Open a shard read-only after a schema check; the caller closes it."""
+class _StreamedFile(h5py.File):
+    """An HDF5 file read through a Python file object (an object store's ranged reads), which it
+    closes with itself."""
+
+    def __init__(self, fileobj: IO[bytes], cache_bytes: int) -> None:
+        super().__init__(fileobj, "r", rdcc_nbytes=cache_bytes)
+        self._fileobj = fileobj
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            self._fileobj.close()
+
+
+def open_shard(path: str | Path | IO[bytes], cache_bytes: int = CACHE_BYTES, *, where: str | None = None) -> h5py.File:
+    """Open a shard read-only after a schema check; the caller closes it. `path` may be a binary
+    file object (it is closed with the shard); `where` names it in messages."""
     import hdf5plugin  # noqa: F401  (registers the Blosc filter)
 
-    path = Path(path)
+    streamed = not isinstance(path, str | Path)
+    name = where or (str(getattr(path, "path", "shard")) if streamed else str(path))
     try:
-        f = h5py.File(path, "r", rdcc_nbytes=cache_bytes)
+        f = _StreamedFile(path, cache_bytes) if streamed else h5py.File(Path(path), "r", rdcc_nbytes=cache_bytes)  # type: ignore[arg-type]
     except FileNotFoundError:
         raise
     except READ_ERRORS as err:
-        raise CorruptShardError(f"{path}: cannot be opened as HDF5 ({err})") from err
+        if streamed:
+            path.close()  # type: ignore[union-attr]
+        raise CorruptShardError(f"{name}: cannot be opened as HDF5 ({err})") from err
     try:
-        validate(f, str(path))
+        validate(f, name)
     except BaseException:
         f.close()
         raise
     return f
+
+
+def open_stored_shard(store: Store, name: str, cache_bytes: int = CACHE_BYTES) -> h5py.File:
+    """`open_shard` of `name` in a shard directory: the local file, or ranged reads of the object."""
+    if not store.remote:
+        return open_shard(store.where(name), cache_bytes)
+    return open_shard(store.open(name), cache_bytes, where=store.where(name))
 
 
 def read_frame(f: h5py.File, i: int, keys: tuple[str, ...] | None = None) -> dict[str, Any]:
