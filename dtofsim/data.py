@@ -25,7 +25,14 @@ from torch.utils.data import default_collate as _default_collate
 from .labels import OUTSIDE_FOV
 from .measurement import sparse_map
 from .seeds import epoch_seed
-from .shards.reader import attrs_dict, open_shard, open_stored_shard, parse_components, read_frame, to_frame
+from .shards.reader import (
+    attrs_dict,
+    open_shard,
+    open_stored_shard,
+    parse_components,
+    read_frame,
+    to_frame,
+)
 from .shards.store import LocalStore, RemoteStore, open_store
 
 __all__ = ["ShardDataset", "SensorBatchSampler", "collate_mixed", "epoch_seed"]

@@ -17,14 +17,21 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-from s3kit import client, environ_with, moto_s3, need_s3, objects, use_env
 
 from dtofsim.cli.main import main
 from dtofsim.generate.job import GenerateSpec, run_generate
 from dtofsim.shards.integrity import info, verify
 from dtofsim.shards.lock import DirectoryLocked
 from dtofsim.shards.manifest import Manifest
-from dtofsim.shards.store import LocalStore, StoreConflict, StoreError, check_key, open_store, remote_lock
+from dtofsim.shards.store import (
+    LocalStore,
+    StoreConflict,
+    StoreError,
+    check_key,
+    open_store,
+    remote_lock,
+)
+from s3kit import client, environ_with, moto_s3, need_s3, objects, use_env
 
 need_s3()
 

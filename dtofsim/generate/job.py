@@ -22,7 +22,7 @@ from typing import Any
 from ..executor import check_engine, run_tasks
 from ..progress import Progress
 from ..shards.manifest import Manifest, ShardRecord
-from ..shards.store import LocalStore, Store, open_store
+from ..shards.store import LocalStore, RemoteStore, Store, open_store
 from ..sources import source_kind
 from .plausibility import warn_once
 from .resume import (
@@ -56,7 +56,7 @@ def run_generate(spec: GenerateSpec, out_dir: str | Path, *, workers: int = 1, e
     check_resources(spec, store, workers, resume)
     if isinstance(store, LocalStore):
         make_dir(store.root)
-    else:
+    elif isinstance(store, RemoteStore):
         store.check_reachable()
     out = store.location
     try:

@@ -17,10 +17,10 @@ from typing import Any
 
 from ..executor import in_worker, notify, progress
 from ..seeds import transient_seed
-from ..shards.manifest import ShardRecord, job_id, shard_name
 from ..shards.integrity import verify_file
+from ..shards.manifest import ShardRecord, job_id, shard_name
 from ..shards.reader import format_components
-from ..shards.store import open_store, staging_dir
+from ..shards.store import LocalStore, RemoteStore, open_store, staging_dir
 from ..shards.writer import ShardWriter, frame_record
 from ..sources import open_source
 from .plausibility import implausible, warn_once, warned, warned_set
@@ -85,8 +85,9 @@ def write_shard(spec: GenerateSpec, out_dir: str | Path, index: int, command: st
     """Render, simulate and write shard `index` into `out_dir` (a folder, or an object store's
     URL: dtofsim.shards.store); returns its manifest record."""
     store = open_store(out_dir)
-    if not store.remote:
+    if isinstance(store, LocalStore):
         return _write(spec, store.path(shard_name(index)), index, command, on_frame)
+    assert isinstance(store, RemoteStore)
     # an object store: write into a staging folder on this worker, check the file, upload it whole
     with tempfile.TemporaryDirectory(prefix="dtofsim-stage-", dir=staging_dir()) as tmp:
         rec = _write(spec, Path(tmp) / shard_name(index), index, command, on_frame)

@@ -14,7 +14,15 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .manifest import MANIFEST_NAME, TEMP_GLOB, Manifest, ShardRecord, check_shard_name, file_sha256, shard_name
+from .manifest import (
+    MANIFEST_NAME,
+    TEMP_GLOB,
+    Manifest,
+    ShardRecord,
+    check_shard_name,
+    file_sha256,
+    shard_name,
+)
 from .reader import (
     attrs_dict,
     content_checksum,

@@ -222,11 +222,11 @@ class Manifest:
         return cls.parse_lenient(path.read_bytes(), str(path))
 
     @classmethod
-    def parse_lenient(cls, raw: bytes, path: str) -> tuple[Manifest, list[str]]:
+    def parse_lenient(cls, content: bytes, path: str) -> tuple[Manifest, list[str]]:
         """`load_lenient` of a manifest's bytes; `path` names it in messages (a file, or an
         object store's key: dtofsim.shards.store)."""
         try:
-            data = json.loads(raw.decode("utf-8"))
+            data = json.loads(content.decode("utf-8"))
         except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as err:
             raise ValueError(f"{path}: not valid JSON ({err})") from err
         if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:

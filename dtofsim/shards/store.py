@@ -51,7 +51,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from ..atomic import atomic_write_text
 from .lock import LOCK_NAME, DirectoryLocked, directory_lock
 from .manifest import MANIFEST_NAME, Manifest, ShardRecord, check_shard_name, file_sha256
 
