@@ -76,7 +76,7 @@ class ShardDataset(Dataset):
             object store's URL (`s3://bucket/prefix`, dtofsim.shards.store).
         cache_dir: for an object store, a local folder to keep each shard in once downloaded
             (named by its SHA-256, checked against the manifest before use); without it frames
-            are read through ranged requests (docs/SHARDS.md §8 compares the two).
+            are read through ranged requests (docs/SHARDS.md, "Object stores", compares the two).
         resimulate: simulate the zones online from the stored GT instead of reading them.
         epoch: the epoch for `resimulate` (or call `set_epoch`); ignored otherwise.
         preset, components: override the stored simulation settings when re-simulating.
