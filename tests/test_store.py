@@ -350,3 +350,9 @@ def test_memory_store_generates_verifies_and_reads(tmp_path, capsys):
     assert {n: hashlib.sha256(store.read_bytes(n)).hexdigest() for n in local.shards} == \
         {n: r.sha256 for n, r in local.shards.items()}
     assert len(ShardDataset(url)) == 3
+
+
+def test_commands_that_read_folders_only_say_so_for_a_url():
+    for where in ("s3://bucket/prefix", Path("s3://bucket/prefix")):  # Path() turns :// into :/
+        with pytest.raises(ValueError, match="an object store's URL; this reads shard folders only"):
+            Manifest.load(where)

@@ -64,6 +64,7 @@ def check_shard_name(name: Any, where: str = "shard") -> str:
                          "(expected shard-NNNNN.h5, no folders)")
     return name
 _HEX_FIELDS = ("sha256", "content_sha256")
+_STORE_URL = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]*://|(s3a?|gs|gcs|az|abfss?|memory|https?):/)")
 
 
 def _is_int(value: Any) -> bool:
@@ -216,6 +217,9 @@ class Manifest:
         For `verify`, which reports every problem in one run: a malformed record is left out
         (and named), the others are kept. Anything wrong outside "shards" is fatal (ValueError).
         """
+        if _STORE_URL.match(str(directory)):  # dtofsim.shards.store reads those (Path() turns :// into :/)
+            raise ValueError(f"{directory}: an object store's URL; this reads shard folders only (generate, "
+                             "shards verify/info and ShardDataset take URLs; copy the prefix to a folder first)")
         path = Path(directory) / MANIFEST_NAME
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no manifest (is this a dtofsim shard directory?)")

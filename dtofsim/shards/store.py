@@ -51,7 +51,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from .lock import LOCK_NAME, DirectoryLocked, directory_lock
+from .lock import LOCK_NAME, DirectoryLocked, _pid_alive, directory_lock
 from .manifest import MANIFEST_NAME, Manifest, ShardRecord, check_shard_name, file_sha256
 
 __all__ = ["LOCK_TTL_S", "LocalStore", "RemoteStore", "Stat", "Store", "StoreConflict", "StoreError",
@@ -569,18 +569,6 @@ class S3Store(RemoteStore):
 # ---------------------------------------------------------------------------------------------
 
 _REMOTE_HELD: dict[str, RemoteLock] = {}
-
-
-def _pid_alive(pid: Any) -> bool:
-    if not isinstance(pid, int) or pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 class RemoteLock:
