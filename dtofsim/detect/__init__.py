@@ -1,10 +1,11 @@
 """Finding the wrong dToF points against a monocular depth prior (DEPTHOR++ §III-C; docs/DETECTOR.md).
 
 `base` (the result record, rank statistics, the `DETECTORS` registry of methods) · `method`
-(`detect_anomalies`, the paper's method and thresholds) · `robust` (`method="robust"`, the pipelines'
-default) · `terms` (global rank and region similarity terms
-without N×N memory) · `kernel` (the fused numba kernel of the region term) · `shards` (running the
-detector over shard folders and storing `zone_anomaly`).
+(`detect_anomalies`, the paper's method and thresholds) · `robust` (`method="robust"`) · `span`
+(`method="span"`, the pipelines' default) · `truth` (scoring against ground truth rather than
+labels) · `terms` (global rank and region similarity terms without N×N memory) · `kernel` (the
+fused numba kernel of the region term) · `shards` (running the detector over shard folders and
+storing `zone_anomaly`).
 """
 
 from typing import Any
