@@ -10,8 +10,9 @@ packages only), and from a folder outside the checkout checks that
   install elsewhere on the machine would otherwise fill the gap silently);
 - `dtofsim --help` and every sub-command's `--help` work (enumerated from the click group, so a
   new command is covered without editing this file);
-- a tiny `generate` (synthetic source) passes `shards verify`; `export` writes the ZJU-L5 layout;
-  `sensors fit` fits a capture written here in the ETH Matrix-ToF format (CI has no ../shared);
+- a tiny `generate` (synthetic source) passes `shards verify` (and `shards info` by `file://`
+  URL); `export` writes the ZJU-L5 layout; `sensors fit` fits a capture written here in the ETH
+  Matrix-ToF format (CI has no ../shared);
   `sensors new` makes a profile from datasheet figures on the installed base profile;
   `datasets list` finds the installed datasets.toml.
 
@@ -196,6 +197,7 @@ def main() -> int:
              "--shard-size", "2", "--seed", "0", "--resolution", "64x48", "--out", "shards", "--quiet"],
             cwd=work, env=env)
         run([str(exe), "shards", "verify", "shards"], cwd=work, env=env)
+        run([str(exe), "shards", "info", f"file://{work / 'shards'}"], cwd=work, env=env)  # a URL goes through the store
         run([str(exe), "export", "shards", "--format", "zju-l5", "--out", "export"], cwd=work, env=env)
         if len(list((work / "export").rglob("*.h5"))) != 4:
             say("FAILED: export did not write 4 frames")
