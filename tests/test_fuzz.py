@@ -32,6 +32,7 @@ from click.testing import CliRunner
 
 from dtofsim.cli.main import main
 from dtofsim.cli.options import Components, FiniteFloat, Resolution
+from dtofsim.cli.shards_cmd import ShardLocation
 
 pytestmark = pytest.mark.fuzz
 
@@ -230,6 +231,8 @@ def bad_values(command: str, param: click.Parameter, box: Sandbox) -> list[tuple
     """(value, kind, heavy) for one parameter, from its type."""
     t = param.type
     i = box.inputs
+    if isinstance(t, ShardLocation):  # a shard folder, or an object store's URL (checked when read)
+        t = click.Path(exists=True, file_okay=False)
     if isinstance(param, click.Option) and param.is_flag:
         return []
     if isinstance(t, Resolution):
