@@ -13,7 +13,19 @@ from .labels import LABELS
 from .materials import MATERIALS
 from .measurement import Measurement
 from .profile import SensorProfile, list_profiles, load_profile
-from .sim.simulate import PRESETS, simulate
+
+_LAZY = {"PRESETS": "sim.simulate", "simulate": "sim.simulate"}
+
+
+def __getattr__(name: str):  # PEP 562: the simulator (scipy.signal, 2-3 s to import) loads on first use
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 try:
     __version__ = version("dtofsim")

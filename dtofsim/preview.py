@@ -17,7 +17,7 @@ from .frame import Frame, nearest_pixel
 from .labels import ACCURATE, LABELS, MISSING_CODES
 from .measurement import Measurement
 
-__all__ = ["default_zone", "plot_histogram", "preview_index", "preview_panel", "zone_corners"]
+__all__ = ["default_zone", "locate_frame", "plot_histogram", "preview_index", "preview_panel", "zone_corners"]
 
 _MISSING_COLOURS = ["#9e9e9e", "#5c6bc0", "#26a69a", "#8d6e63", "#b0bec5", "#4dd0e1", "#37474f"]
 _WRONG_COLOURS = ["#e53935", "#fb8c00", "#d81b60", "#8e24aa", "#fdd835", "#6d4c41"]
@@ -98,15 +98,29 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
     cell_pt = 4.4 * 72 / max(cols, 1)
     marker = float(np.clip((0.45 * cell_pt) ** 2, 4.0, 120.0))
 
+    # A fixed layout (inches, placed by hand): matplotlib's constrained layout draws the figure
+    # twice and took about a third of a preview's time; this panel's geometry is known up front.
     col_in = 4.4  # one panel column, inches
     img_in = col_in * min(max(h / w, 0.4), 1.4)
-    fig = plt.figure(figsize=(3 * col_in + 1.2, img_in + 4.6 + (0.4 if title else 0.0)), layout="constrained")
-    gs = fig.add_gridspec(2, 3, height_ratios=[img_in + 0.5, 4.6])
-    ax_rgb, ax_gt, ax_sparse = (fig.add_subplot(gs[0, i]) for i in range(3))
+    title_in = 0.4 if title else 0.0
+    fig_w, fig_h = 3 * col_in + 2.2, img_in + 5.9 + title_in
+    fig = plt.figure(figsize=(fig_w, fig_h))
+
+    def place(x_in: float, y_in: float, w_in: float, h_in: float):  # y from the top of the figure
+        return fig.add_axes((x_in / fig_w, 1 - (y_in + h_in) / fig_h, w_in / fig_w, h_in / fig_h))
+
+    top = title_in + 0.35
+    gap = 0.35
+    ax_rgb, ax_gt, ax_sparse = (place(0.3 + i * (col_in + gap), top, col_in, img_in) for i in range(3))
+    ax_bar = place(0.3 + 3 * col_in + 2 * gap + 0.15, top, 0.15, img_in)
+    low = top + img_in + 0.75
     n_present = len(np.unique(m.label))
-    left = gs[1, 0].subgridspec(2, 1, height_ratios=[3.0, 0.2 + 0.19 * n_present])  # legend: one line a label
-    ax_lab, ax_leg = fig.add_subplot(left[0]), fig.add_subplot(left[1])
-    ax_hist, ax_txt = fig.add_subplot(gs[1, 1]), fig.add_subplot(gs[1, 2])
+    leg_in = 0.2 + 0.19 * n_present  # legend: one line a label
+    lab_in = max(3.9 - leg_in, 1.6)
+    ax_lab = place(0.75, low, col_in - 0.6, lab_in)
+    ax_leg = place(0.3, low + lab_in + 0.5, col_in, leg_in)
+    ax_hist = place(0.85 + col_in + gap, low + 0.2, col_in - 0.5, 3.7)
+    ax_txt = place(0.3 + 2 * (col_in + gap), low, col_in + 1.0, 4.5)
 
     ax = ax_rgb
     ax.imshow(frame.rgb)
@@ -125,6 +139,9 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
     ax.scatter([zu], [zv], s=max(marker * 4, 40.0), facecolors="none", edgecolors="yellow", linewidths=1.5)
     ax.set(xlim=(-0.5, w - 0.5), ylim=(h - 0.5, -0.5))
     ax.set_title(f"RGB, {rows}×{cols} zones (×: no return)", fontsize=10)
+    for image_ax in (ax_rgb, ax_gt, ax_sparse):  # pixel ticks say nothing here and cost a third of the drawing
+        image_ax.set_xticks([])
+        image_ax.set_yticks([])
 
     ax = ax_gt
     ax.imshow(gt, cmap="turbo", vmin=vmin, vmax=vmax)
@@ -137,14 +154,16 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
                     s=marker * 1.5, edgecolors="k", linewidths=0.3)
     ax.set(xlim=(-0.5, w - 0.5), ylim=(h - 0.5, -0.5))
     ax.set_title(f"zone depth ({int(ok.sum())}/{rows * cols} valid)", fontsize=10)
-    fig.colorbar(sc, ax=[ax_gt, ax_sparse], label="planar depth (m), both panels", shrink=0.9, pad=0.02)
+    fig.colorbar(sc, cax=ax_bar, label="planar depth (m), both panels")
 
     ax = ax_lab
     codes = sorted(LABELS)
     cmap = ListedColormap([colours[c] for c in codes])
     norm = BoundaryNorm(np.arange(len(codes) + 1) - 0.5, len(codes))
     index_of = {c: i for i, c in enumerate(codes)}
-    grid = np.vectorize(lambda c: index_of.get(int(c), 0))(m.label)
+    lookup = np.zeros(256, np.int64)
+    lookup[list(index_of)] = list(index_of.values())
+    grid = lookup[np.asarray(m.label, np.uint8)]
     ax.imshow(grid, cmap=cmap, norm=norm, interpolation="nearest")
     ax.add_patch(matplotlib.patches.Rectangle((zone[1] - 0.5, zone[0] - 0.5), 1, 1, fill=False, ec="yellow", lw=2))
     ax.set_title("zone labels (dtofsim.LABELS)", fontsize=10)
@@ -189,7 +208,7 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
     text = "\n".join(_wrap(line, 60) for line in lines) + ("\n\n" + _wrap(m.config, 60) if m.config else "")
     ax.text(0.0, 1.0, text, va="top", ha="left", fontsize=7.5, family="monospace", transform=ax.transAxes)
     if title:
-        fig.suptitle(title, fontsize=12)
+        fig.suptitle(title, fontsize=12, y=1 - 0.1 / fig_h, va="top")
     out = Path(out_path)
     try:
         with atomic_output(out, suffix=".png") as tmp:
@@ -242,20 +261,44 @@ def _wrap(text: str, width: int) -> str:
 
 
 def preview_index(directory: str | Path, index: int, out_path: str | Path, zone: tuple[int, int] | None = None) -> Path:
-    """Preview frame `index` (position in `ShardDataset` order) of a shard directory."""
-    from .data import ShardDataset
-    from .shards.reader import to_frame, to_measurement
+    """Preview frame `index` (position in `ShardDataset` order) of a shard directory.
 
-    ds = ShardDataset(directory)
-    try:
-        rec = ds.record(index)
-        prof = _stored_profile(ds.attrs.get("profile_toml", ""))
-    finally:
-        ds.close()
-    title = f"{Path(directory).name} frame {rec['frame_index']} ({ds.attrs['sensor']}, preset {ds.attrs['preset']})"
+    Draws what the shard stores (its zones, labels and histograms; nothing is re-simulated) and
+    reads only that frame, without torch: `dtofsim preview` is meant to take about a second
+    (`bench/preview.py`)."""
+    from .shards.reader import attrs_dict, open_shard, read_frame, to_frame, to_measurement
+
+    name, i = locate_frame(directory, index)
+    with open_shard(Path(directory) / name) as f:
+        attrs = attrs_dict(f)
+        rec = read_frame(f, i)
+    prof = _stored_profile(attrs.get("profile_toml", ""))
+    title = f"{Path(directory).name} frame {rec['frame_index']} ({attrs['sensor']}, preset {attrs['preset']})"
     bin_m = None if prof is None else float(prof.histogram.bin_m)
     return preview_panel(to_frame(rec), to_measurement(rec), out_path, zone=zone, title=title, bin_width_m=bin_m,
                          profile=prof)
+
+
+def locate_frame(directory: str | Path, index: int) -> tuple[str, int]:
+    """(shard file name, frame within it) of position `index` in `ShardDataset(directory)`'s order
+    (shards sorted by name; negative counts from the end), from the manifest alone."""
+    from .shards.manifest import Manifest
+
+    root = Path(directory)
+    man = Manifest.load(root)
+    names = sorted(man.shards)
+    if not names:
+        raise ValueError(f"{root}: the manifest lists no finished shards")
+    counts = [man.shards[n].frames for n in names]
+    total = sum(counts)
+    if not -total <= index < total:
+        raise IndexError(f"index {index} out of range for {total} frames in {root}")
+    index %= total
+    for name, count in zip(names, counts, strict=True):
+        if index < count:
+            return name, index
+        index -= count
+    raise AssertionError("unreachable: index was checked against the total")
 
 
 def _stored_profile(toml_text: str) -> Any:
