@@ -7,6 +7,7 @@ per sensor); `simulate` turns them into a `Measurement` (one return per zone, ea
 from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
+from typing import TYPE_CHECKING, Any
 
 from .frame import Frame, intrinsics_matrix
 from .labels import LABELS
@@ -14,16 +15,18 @@ from .materials import MATERIALS
 from .measurement import Measurement
 from .profile import SensorProfile, list_profiles, load_profile
 
-_LAZY = {"PRESETS": "sim.simulate", "simulate": "sim.simulate"}
+if TYPE_CHECKING:  # imported lazily below
+    from .sim.simulate import PRESETS, simulate
 
+def __getattr__(name: str) -> Any:
+    """PEP 562: `simulate` and `PRESETS` load on first use; the simulator imports scipy.signal
+    (2-3 s), which commands that only read shards (`preview`, `shards info`) do not need."""
+    if name in ("PRESETS", "simulate"):
+        from .sim.simulate import PRESETS as presets
+        from .sim.simulate import simulate as simulate_fn
 
-def __getattr__(name: str):  # PEP 562: the simulator (scipy.signal, 2-3 s to import) loads on first use
-    if name in _LAZY:
-        import importlib
-
-        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-        globals()[name] = value
-        return value
+        globals().update(PRESETS=presets, simulate=simulate_fn)
+        return globals()[name]
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

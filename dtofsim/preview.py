@@ -102,24 +102,24 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
     # twice and took about a third of a preview's time; this panel's geometry is known up front.
     col_in = 4.4  # one panel column, inches
     img_in = col_in * min(max(h / w, 0.4), 1.4)
-    title_in = 0.4 if title else 0.0
-    fig_w, fig_h = 3 * col_in + 2.2, img_in + 5.9 + title_in
+    title_in = 0.3 if title else 0.0
+    fig_w, fig_h = 3 * col_in + 2.2, img_in + 5.2 + title_in
     fig = plt.figure(figsize=(fig_w, fig_h))
 
     def place(x_in: float, y_in: float, w_in: float, h_in: float):  # y from the top of the figure
         return fig.add_axes((x_in / fig_w, 1 - (y_in + h_in) / fig_h, w_in / fig_w, h_in / fig_h))
 
-    top = title_in + 0.35
+    top = title_in + 0.3
     gap = 0.35
     ax_rgb, ax_gt, ax_sparse = (place(0.3 + i * (col_in + gap), top, col_in, img_in) for i in range(3))
     ax_bar = place(0.3 + 3 * col_in + 2 * gap + 0.15, top, 0.15, img_in)
-    low = top + img_in + 0.75
+    low = top + img_in + 0.5
     n_present = len(np.unique(m.label))
     leg_in = 0.2 + 0.19 * n_present  # legend: one line a label
     lab_in = max(3.9 - leg_in, 1.6)
     ax_lab = place(0.75, low, col_in - 0.6, lab_in)
     ax_leg = place(0.3, low + lab_in + 0.5, col_in, leg_in)
-    ax_hist = place(0.85 + col_in + gap, low + 0.2, col_in - 0.5, 3.7)
+    ax_hist = place(0.85 + col_in + gap, low + 0.3, col_in - 0.5, 3.55)
     ax_txt = place(0.3 + 2 * (col_in + gap), low, col_in + 1.0, 4.5)
 
     ax = ax_rgb
@@ -208,7 +208,7 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
     text = "\n".join(_wrap(line, 60) for line in lines) + ("\n\n" + _wrap(m.config, 60) if m.config else "")
     ax.text(0.0, 1.0, text, va="top", ha="left", fontsize=7.5, family="monospace", transform=ax.transAxes)
     if title:
-        fig.suptitle(title, fontsize=12, y=1 - 0.1 / fig_h, va="top")
+        fig.suptitle(title, fontsize=12, y=1 - 0.06 / fig_h, va="top")
     out = Path(out_path)
     try:
         with atomic_output(out, suffix=".png") as tmp:
