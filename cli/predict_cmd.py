@@ -44,8 +44,14 @@ def _intrinsics(text: str | None):
                    "(not by `dtofsim train --prior none` models).")
 @click.option("--device", default="cpu", show_default=True, help="torch device.")
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False),
-              help="Output depth: .npy (float32 m), .png (uint16 mm) or .exr (float32 m, channel Z).")
-def predict(checkpoint, rgb_path, zones_path, index, sensor, intrinsics, mde_inv_path, device, out) -> None:
+              help="Output depth: .npy (float32 m), .png (uint16 mm) or .exr (float32 m, channel Z); a colourised "
+                   "OUT_STEM-colour.png with its colour bar in metres is written beside it.")
+@click.option("--colour/--no-colour", "colour", default=True, show_default=True,
+              help="Also write the colourised depth image OUT_STEM-colour.png (turbo colours, black = no depth).")
+@click.option("--preview", "preview_path", type=click.Path(dir_okay=False), default=None,
+              help="Also write a PNG panel: RGB | zones | prediction on one colour scale.")
+def predict(checkpoint, rgb_path, zones_path, index, sensor, intrinsics, mde_inv_path, device, out, colour,
+            preview_path) -> None:
     """Write the completed planar depth map of one frame."""
     from pathlib import Path
 
@@ -76,10 +82,31 @@ def predict(checkpoint, rgb_path, zones_path, index, sensor, intrinsics, mde_inv
         mde_inv = np.load(mde_inv_path).astype(np.float32) if mde_inv_path else None
         pred = complete(model, rgb, sparse, mde_inv, device)
         path = write_depth(out, pred)
+        pictures = _pictures(path, pred, rgb, zones, valid, colour, preview_path)
     except (ValueError, FileNotFoundError, KeyError, IndexError, OSError) as exc:
         raise library_error(exc, FLAGS) from exc
-    click.echo(f"{zones.source}: {int(valid.sum())}/{valid.size} zones valid")
-    click.echo(f"wrote {path} ({pred.shape[1]}x{pred.shape[0]}, {int((sparse > 0).sum())} input points)")
+    click.echo(f"{zones.source}: {_zone_counts(zones, valid, sparse, profile.range.max_m)}")
+    click.echo(f"wrote {path} ({pred.shape[1]}x{pred.shape[0]})" + "".join(f", {p}" for p in pictures))
+
+
+def _zone_counts(zones, valid, sparse, max_range_m: float) -> str:
+    """How many zones reached the model and why the others did not (`dtofsim.viz.zone_counts`)."""
+    from dtofsim.viz import zone_counts
+
+    return zone_counts(zones.valid, valid, zones.uv, sparse, max_range_m)
+
+
+def _pictures(path, pred, rgb, zones, valid, colour: bool, preview_path: str | None) -> list:
+    """The colourised depth beside `path` and the optional preview panel; the paths written."""
+    from dtofsim.viz import colour_path, prediction_panel, write_depth_colour
+
+    written = []
+    if colour:
+        written.append(write_depth_colour(colour_path(path), pred))
+    if preview_path:
+        written.append(prediction_panel(rgb, zones.depth, valid, zones.uv, pred, preview_path,
+                                        title=f"{zones.source}: prediction from {int(valid.sum())} zones"))
+    return written
 
 
 def _shard_profile(path):

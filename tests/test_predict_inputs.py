@@ -198,3 +198,67 @@ def test_readme_predict_block_runs(run, tmp_path) -> None:
     for name in ("depth.png", "depth3.png", "depth-eth.png"):
         png = cv2.imread(str(tmp_path / name), cv2.IMREAD_UNCHANGED)
         assert png.dtype == np.uint16 and png.shape == (60, 80) and png.max() > 0
+
+
+def test_predict_writes_a_colourised_depth_and_a_preview_panel(run, tmp_path) -> None:
+    """Issue 24 §3: beside the uint16-mm PNG (black in a viewer) a turbo image with its colour bar,
+    and `--preview` RGB | zones | prediction; the counts say why zones are not input points."""
+    import cv2
+
+    from dtofsim.viz import depth_colour_image
+
+    out = tmp_path / "d.png"
+    code, text = _predict(run, "--zones", str(run / "shards"), "--index", "3", "--out", str(out),
+                          "--preview", str(tmp_path / "panel.png"))
+    assert code == 0, text
+    colour = cv2.imread(str(tmp_path / "d-colour.png"), cv2.IMREAD_UNCHANGED)
+    mm = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
+    assert colour.dtype == np.uint8 and colour.shape[0] == mm.shape[0] and colour.shape[1] > mm.shape[1]
+    img = colour[:, : mm.shape[1]].astype(int)
+    assert (img.sum(-1) > 0).mean() > 0.99  # not black: every pixel has a depth and a colour
+    code, text2 = _predict(run, "--zones", str(run / "shards"), "--index", "3", "--out", str(tmp_path / "d.npy"))
+    assert code == 0, text2
+    again = depth_colour_image(np.load(tmp_path / "d.npy"))  # the colour image is the depth, colourised
+    assert (again[:, : mm.shape[1]] == cv2.imread(str(tmp_path / "d-colour.png"))[:, : mm.shape[1]]).all()
+    panel = cv2.imread(str(tmp_path / "panel.png"))
+    assert panel is not None and panel.shape[1] > 2.5 * panel.shape[0]  # three panels side by side
+    assert "zones valid" in text and "input points" in text
+    assert "d-colour.png" in text and "panel.png" in text
+    code, text = _predict(run, "--zones", str(run / "shards"), "--index", "3", "--out", str(tmp_path / "e.npy"),
+                          "--no-colour")
+    assert code == 0, text
+    assert not (tmp_path / "e-colour.png").exists()
+
+
+def test_depth_colours_follow_depth_and_the_bar_is_labelled() -> None:
+    from dtofsim.viz import depth_colour_image, depth_limits
+
+    ramp = np.tile(np.linspace(1.0, 3.0, 120), (90, 1))
+    ramp[:10, :10] = 0.0  # no depth
+    img = depth_colour_image(ramp, 1.0, 3.0)
+    assert img.shape[0] == 90 and img.shape[1] > 120
+    assert (img[:10, :10] == 0).all()  # black where there is no depth
+    near, far = img[50, 15].astype(int), img[50, 119].astype(int)
+    assert np.abs(near - far).sum() > 150  # the two ends of turbo differ strongly
+    side = img[:, 120:]
+    assert (side < 128).any(axis=-1).sum() > 50  # tick values and the label are drawn in the bar strip
+    assert depth_limits(np.zeros((4, 4))) == (0.0, 1.0)
+    lo, hi = depth_limits(ramp)
+    assert 1.0 <= lo < 1.1 and 2.9 < hi <= 3.0
+    lo, hi = depth_limits(np.full((4, 4), 3.0) + np.arange(16).reshape(4, 4) * 1e-5)  # near-constant: not stretched
+    assert hi - lo == pytest.approx(0.05) and lo < 3.0 < hi
+
+
+def test_zone_counts_name_why_a_valid_zone_is_no_input_point() -> None:
+    from dtofsim.measurement import sparse_map
+    from dtofsim.viz import zone_counts
+
+    uv = np.array([[[1.0, 1.0], [1.2, 1.1], [50.0, 1.0], [3.0, 3.0]]])  # two on one pixel, one outside
+    depth = np.array([[1.0, 2.0, 1.5, 9.0]])
+    reported = np.ones((1, 4), bool)
+    used = reported & (depth <= 4.0)
+    sparse = sparse_map(depth, used, uv, (10, 10))
+    text = zone_counts(reported, used, uv, sparse, 4.0)
+    assert text.startswith("4/4 zones valid, 1 input points")
+    assert "1 outside the 10x10 image" in text and "1 on a pixel a nearer zone took" in text
+    assert "1 beyond the 4 m range" in text
