@@ -23,21 +23,10 @@ def _save_npz(frame, path: Path) -> None:
 
 
 def _save_preview(frame, path: Path) -> None:
-    import cv2
-    import numpy as np
+    """RGB | depth / normals | material, each titled and with its colour bar or key (`dtofsim.viz`)."""
+    from dtofsim.viz import render_panel
 
-    d = frame.depth
-    top = max(float(d.max()), 1e-6)
-    depth = cv2.applyColorMap((np.clip(d / top, 0, 1) * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
-    depth[d <= 0] = 0
-    normals = ((frame.normals * 0.5 + 0.5) * 255).astype(np.uint8)[..., ::-1]
-    material = cv2.applyColorMap((frame.material.astype(np.uint8) * 40), cv2.COLORMAP_JET)
-    img = np.concatenate([np.concatenate([frame.rgb[..., ::-1], depth], 1), np.concatenate([normals, material], 1)], 0)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    if not cv2.imwrite(str(tmp), img):
-        raise click.ClickException(f"could not write {path}")
-    os.replace(tmp, path)
+    render_panel(frame, path, title=frame.source)
 
 
 @click.command()
@@ -50,7 +39,7 @@ def _save_preview(frame, path: Path) -> None:
 @click.option("--units-to-m", type=float, default=1.0, show_default=True,
               help="Scene units in metres (0.001 for the mitsuba-data Cornell box).")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("render"), show_default=True,
-              help="Output stem: writes STEM.png (RGB | depth / normals | material) and STEM.npz (the Frame).")
+              help="Output stem: writes STEM.png (RGB | depth / normals | material, each titled, depth and material with a colour bar, normals with a key) and STEM.npz (the Frame).")
 def render(seed, scene_path, width, height, spp, units_to_m, out) -> None:
     """Render a procedural seed or a scene file to a preview PNG and an .npz Frame."""
     import logging
