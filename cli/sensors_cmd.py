@@ -271,18 +271,26 @@ def fit(captures: tuple[str, ...], base_name: str, out_path: str, fmt: str | Non
     except LogError as exc:
         raise library_error(exc, {"fmt": "--format"}) from None
     atomic_write_text(out_path, res.toml_text)
-    lag = f"; clock lag {res.lag_ms:.0f} ms" if res.lag_ms is not None else ""
+    # the ETH reader's note already gives its lag: print it once
+    lag = f"; clock lag {res.lag_ms:.0f} ms" if res.lag_ms is not None and " lag " not in f" {log.note} " else ""
     click.echo(f"read {log.source}: {log.note}{lag}")
     click.echo("fitted: " + ", ".join(f"{k} = {v:.4g}" for k, v in res.fitted.items()))
     click.echo(f"valid-but-wrong returns: {res.wrong_fraction:.3f} of valid (anomalies; they calibrate realism.ra)")
     click.echo(comparison_table(res.real, res.sim), nl=False)
     click.echo(f"wrote {out_path}")
     if report_path:
-        write_figure(res.real, res.sim, report_path, title=f"{base.name} fitted to {log.source}")
+        write_figure(res.real, res.sim, report_path, title=f"{base.name} fitted to {_capture_name(log.source)}")
         click.echo(f"wrote {report_path}")
     if json_path:
         atomic_write_text(json_path, json.dumps(res.as_dict(), indent=1, default=float) + "\n")
         click.echo(f"wrote {json_path}")
+
+
+def _capture_name(source: str) -> str:
+    """The capture named in a figure's title (`dtofsim.viz.capture_name`), not its absolute path."""
+    from dtofsim.viz import capture_name
+
+    return capture_name(source)
 
 
 def _fit_histograms(captures: tuple[str, ...], base, out_path: str, target_reflectance: float, pulse: str,
@@ -316,7 +324,7 @@ def _fit_histograms(captures: tuple[str, ...], base, out_path: str, target_refle
     click.echo(f"wrote {out_path}")
     if report_path:
         write_histogram_figure(cap.distance_m[keep], cap.hists[keep], sim, report_path, cap.cols,
-                               title=f"{base.name} fitted to {cap.source}")
+                               title=f"{base.name} fitted to {_capture_name(cap.source)}")
         click.echo(f"wrote {report_path}")
     if json_path:
         atomic_write_text(json_path, json.dumps(res.as_dict(), indent=1, default=float) + "\n")

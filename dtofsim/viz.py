@@ -17,7 +17,7 @@ import numpy as np
 
 from .atomic import atomic_output
 
-__all__ = ["colour_path", "depth_colour_image", "depth_limits", "prediction_panel", "render_panel",
+__all__ = ["capture_name", "colour_path", "depth_colour_image", "depth_limits", "prediction_panel", "render_panel",
            "write_depth_colour", "write_png", "zone_counts"]
 
 NO_DEPTH_BGR = (0, 0, 0)
@@ -130,6 +130,17 @@ def zone_counts(reported: np.ndarray, used: np.ndarray, uv: np.ndarray, sparse: 
     why += [f"{beyond} beyond the {max_range_m:g} m range"] if beyond else []
     return (f"{int(reported.sum())}/{reported.size} zones valid, {points} input points"
             + (f" (of the valid zones: {', '.join(why)})" if why else ""))
+
+
+def capture_name(source: str, keep: int = 3) -> str:
+    """A capture's name for a figure title: the last two components of each path (`Approach/A0`,
+    `tmf8820/sweep.json`) instead of the machine's absolute path; captures joined with " + ",
+    more than `keep` shortened to the first ones and a count."""
+    parts = [p for p in (s.strip() for s in str(source).split(" + ")) if p]
+    names = ["/".join(Path(p).parts[-2:]) if ("/" in p or "\\" in p) else p for p in parts]
+    if len(names) > keep:
+        names = [*names[:keep], f"{len(names) - keep} more"]
+    return " + ".join(names)
 
 
 def write_png(path: str | Path, bgr: np.ndarray) -> Path:

@@ -4,6 +4,7 @@ clear errors on bad input, and the real A0 flight."""
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -143,16 +144,22 @@ def test_shipped_vl53l5cx_reads_like_a0(shared_data: Path) -> None:
 
 
 @pytest.mark.shared_data
-def test_cli_fit_on_a0(shared_data: Path, tmp_path: Path) -> None:
+def test_cli_fit_on_a0(shared_data: Path, tmp_path: Path, monkeypatch) -> None:
+    import dtofsim.fit.report as report
+
+    titles: list[str] = []
+    drawn = report.write_figure
+    monkeypatch.setattr(report, "write_figure", lambda *a, title="", **k: (titles.append(title), drawn(*a, title=title, **k)))
     out, js, png = tmp_path / "a0.toml", tmp_path / "a0.json", tmp_path / "a0.png"
     res = CliRunner().invoke(main, ["sensors", "fit", str(shared_data / A0), "--base", "vl53l5cx", "--out", str(out),
                                     "--json", str(js), "--report", str(png)])
     assert res.exit_code == 0, res.output
-    assert "clock lag" in res.output and "valid real" in res.output
+    assert len(re.findall(r"lag -?\d+ ms", res.output)) == 1 and "valid real" in res.output  # the lag once
     prof = dtofsim.load_profile(out)
     assert 0.005 <= prof.noise.floor_m <= 0.03
     summary = json.loads(js.read_text())
     assert summary["lag_ms"] == pytest.approx(90, abs=40) and png.stat().st_size > 10_000
+    assert titles == ["vl53l5cx fitted to Approach/A0"]  # the capture's name, not its absolute path
 
 
 def test_zju_l5_frames_give_zone_records(tmp_path: Path) -> None:

@@ -174,7 +174,13 @@ def test_fit_refuses_a_capture_of_another_grid(capture_file: Path) -> None:
         fit_histograms(cap, dtofsim.load_profile("tmf8820"), pulse="square")
 
 
-def test_cli_fit_writes_profile_report_and_json(capture_file: Path, tmp_path: Path) -> None:
+def test_cli_fit_writes_profile_report_and_json(capture_file: Path, tmp_path: Path, monkeypatch) -> None:
+    import dtofsim.fit.histreport as histreport
+
+    titles: list[str] = []
+    drawn = histreport.write_histogram_figure
+    monkeypatch.setattr(histreport, "write_histogram_figure",
+                        lambda *a, title="", **k: (titles.append(title), drawn(*a, title=title, **k)))
     out, png, js = tmp_path / "fit.toml", tmp_path / "fit.png", tmp_path / "fit.json"
     res = CliRunner().invoke(main, ["sensors", "fit", str(capture_file), "--base", "tmf8820", "--out", str(out),
                                     "--report", str(png), "--json", str(js), "--pulse", "gaussian"])
@@ -183,6 +189,7 @@ def test_cli_fit_writes_profile_report_and_json(capture_file: Path, tmp_path: Pa
     prof = dtofsim.load_profile(out)
     assert prof.photons.pileup_cycles > 0 and len(prof.zones.zone_gain) == 9
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert titles == [f"tmf8820 fitted to {capture_file.parent.name}/{capture_file.name}"]  # not its absolute path
     data = json.loads(js.read_text())
     assert data["pulse"] == "gaussian" and "photons.dead_time_counts" in data["fitted"]
     bad = tmp_path / "bad.json"
