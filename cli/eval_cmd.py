@@ -11,7 +11,7 @@ import click
 
 from .options import RegistryChoice, detector_methods, library_error
 
-FLAGS = {"detect": "--detect", "prior_mode": "--prior"}
+FLAGS = {"detect": "--detect", "prior_mode": "--prior", "prior": "--prior"}
 """The library's parameter names (in its error messages) → this command's options."""
 
 
@@ -37,7 +37,7 @@ def eval_(checkpoint, shards, detect, detect_method, prior, no_baselines, max_it
           precision, json_out) -> None:
     """Print δ1-3, Rel, RMSE, log10, SILog, EWMAE and the MIPI score for the model and the baselines."""
     from dtofsim.model.checkpoint import load_model
-    from dtofsim.model.datasets import open_shards
+    from dtofsim.model.datasets import check_prior, open_shards
     from dtofsim.model.device import resolve_device
     from dtofsim.model.evaluate import evaluate, format_table
 
@@ -45,6 +45,7 @@ def eval_(checkpoint, shards, detect, detect_method, prior, no_baselines, max_it
         device = resolve_device(device)
         model, _ = load_model(checkpoint, device)
         ds = open_shards(shards)
+        check_prior(ds, prior, "--shards")  # before any frame is evaluated
         results = evaluate(model, ds, prior, detect=detect, detect_method=detect_method,
                            baselines=not no_baselines, seed=seed,
                            batch_size=batch_size, max_items=max_items, device=device, precision=precision)

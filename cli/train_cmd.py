@@ -17,7 +17,7 @@ from .options import library_error
 @click.option("--batch-size", type=click.IntRange(min=1), default=4, show_default=True, help="Samples per step (paper: 12).")
 @click.option("--lr", "max_lr", type=float, default=3e-4, show_default=True, help="OneCycle maximum learning rate.")
 @click.option("--prior", type=click.Choice(["none", "shard", "synthetic"]), default="shard", show_default=True,
-              help="MDE prior: none (no-prior model), shard (stored mde_inv) or synthetic (dtofsim.mde from GT).")
+              help="MDE prior: none (no-prior model), shard (stored mde_inv; checked first: fresh generate output has none) or synthetic (dtofsim.mde from GT).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Root seed (weights and sample order).")
 @click.option("--val-every", type=click.IntRange(min=0), default=500, show_default=True, help="Validate every N steps (0: only at the end).")
 @click.option("--ckpt-every", type=click.IntRange(min=0), default=500, show_default=True, help="Write last.pt every N steps.")
@@ -33,7 +33,7 @@ from .options import library_error
 def train(shards, val, config, steps, batch_size, max_lr, prior, seed, val_every, ckpt_every, val_max_items,
           workers, device, precision, channels_last, out, resume) -> None:
     """Train the completion model; writes RUN/last.pt, RUN/best.pt (best validation RMSE), RUN/metrics.jsonl."""
-    from dtofsim.model.datasets import open_shards
+    from dtofsim.model.datasets import check_prior, open_shards
     from dtofsim.model.train import TrainConfig, Trainer
 
     try:
@@ -42,10 +42,13 @@ def train(shards, val, config, steps, batch_size, max_lr, prior, seed, val_every
                           num_workers=workers, device=device, precision=precision, channels_last=channels_last)
         train_set = open_shards(shards, "--shards")
         val_set = open_shards(val, "--val") if val else None
+        check_prior(train_set, prior, "--shards")  # say it here with the command's option names
+        if val_set is not None:
+            check_prior(val_set, prior, "--val")
         trainer = Trainer(cfg, train_set, val_set, out, resume=resume)
         result = trainer.run()
     except (ValueError, FileNotFoundError, KeyError, RuntimeError) as exc:
-        raise library_error(exc, {"resume": "--resume"}) from exc
+        raise library_error(exc, {"resume": "--resume", "prior": "--prior"}) from exc
     v = result["val"]
     msg = f"done: {result['step']} steps, run folder {out}"
     if v:

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from torch.utils.data import Dataset
 
-__all__ = ["open_shards"]
+__all__ = ["check_prior", "open_shards", "prior_modes"]
 
 
 def open_shards(directory: str | Path, option: str = "--shards") -> Dataset:
@@ -22,3 +23,48 @@ def open_shards(directory: str | Path, option: str = "--shards") -> Dataset:
     if len(ds) == 0:
         raise ValueError(f"{option} {path}: no frames found")
     return ds
+
+
+def _shard_files(dataset: Any) -> list[Path]:
+    """The shard files behind a ShardDataset, a ConcatDataset of them or a Subset (else none)."""
+    if hasattr(dataset, "datasets"):  # ConcatDataset
+        return [f for d in dataset.datasets for f in _shard_files(d)]
+    if hasattr(dataset, "dataset") and hasattr(dataset, "indices"):  # Subset
+        return _shard_files(dataset.dataset)
+    names, root = getattr(dataset, "_names", None), getattr(dataset, "root", None)
+    return [Path(root) / n for n in names] if names is not None and root is not None else []
+
+
+def prior_modes(dataset: Any) -> tuple[tuple[str, ...], list[Path]]:
+    """The `--prior` modes a dataset supports, and its shards without a stored `mde_inv`.
+
+    `none` and `synthetic` need only the ground truth every shard stores; `shard` needs every
+    shard to hold `mde_inv` (`dtofsim detect DIR --prior P --store-prior` or
+    `dtofsim.mde.store` attach one; fresh `dtofsim generate` output has none). Reads each
+    shard's dataset names only."""
+    from ..shards.reader import open_shard
+
+    missing = []
+    for path in _shard_files(dataset):
+        with open_shard(path) as f:
+            if "mde_inv" not in f:
+                missing.append(path)
+    return (("none", "synthetic") if missing else ("none", "shard", "synthetic")), missing
+
+
+def check_prior(dataset: Any, mode: str, option: str = "--shards") -> None:
+    """Refuse `prior=shard` on shards without a stored prior before anything is built or written,
+    naming the shards and the modes they do support."""
+    if mode != "shard":
+        return
+    modes, missing = prior_modes(dataset)
+    if not missing:
+        return
+    first = missing[0]
+    more = f" and {len(missing) - 1} more" if len(missing) > 1 else ""
+    raise ValueError(
+        f"prior='shard': {option} {first.parent}: {first.name}{more} store no MDE prior (mde_inv; fresh "
+        f"`dtofsim generate` output has none). These shards support "
+        f"{' or '.join(repr(m).join(('prior=', '')) for m in modes)}: 'synthetic' derives a prior from the "
+        "ground truth, 'none' trains the no-prior model; or attach a prior first with "
+        f"`dtofsim detect {first.parent} --prior synthetic --store-prior`")

@@ -203,6 +203,11 @@ class Trainer:
 
     def __init__(self, cfg: TrainConfig, train_set: Dataset, val_set: Dataset | None, out_dir: str | Path,
                  resume: bool = False, model_overrides: dict[str, Any] | None = None):
+        from .datasets import check_prior
+
+        check_prior(train_set, cfg.prior, "train_set")  # before the model is built or config.json written
+        if val_set is not None:
+            check_prior(val_set, cfg.prior, "val_set")
         self.cfg = cfg
         self.train_set = Indexed(train_set, cfg.prior, cfg.seed)
         self.val_set = None if val_set is None else Indexed(val_set, cfg.prior, cfg.seed)
