@@ -31,7 +31,7 @@ def export(directory: str, fmt: str, out_dir: str, split: str, quiet: bool) -> N
     command = shlex.join(["dtofsim", *sys.argv[1:]]) if "export" in sys.argv[1:] else ""
     try:
         total = Manifest.load(Path(directory)).frames_done
-        bar = Progress(total, enabled=not quiet)
+        bar = Progress(total, enabled=not quiet, desc="export")
         try:
             report = export_zju_l5(directory, out_dir, split=split, command=command, on_frame=bar.update)
         finally:
@@ -43,4 +43,7 @@ def export(directory: str, fmt: str, out_dir: str, split: str, quiet: bool) -> N
     if report.resized_from:
         w, h = report.resized_from[0]
         click.echo(f"  {len(report.resized_from)} frame(s) resized from {w}x{h} to 640x480 (boxes scaled with them)")
+    note = report.intrinsics_note()
+    if note:
+        click.echo(f"warning: {note}", err=True)
     click.echo("read it back with this datasets.toml entry:\n" + datasets_toml(report))

@@ -170,3 +170,32 @@ def test_shards_convert_keeps_arrays_and_verifies(tmp_path):
     (src / sorted(old.shards)[0]).write_bytes(b"not a shard")
     with pytest.raises(ValueError, match=r"not converted.*1 problem"):
         convert_shards(src, tmp_path / "other", "gzip")
+
+
+def test_export_records_k_per_frame_and_warns_when_frames_differ(tmp_path):
+    """Issue 24 §4: generated frames differ in fx (synthetic and procedural sources draw it) while
+    ZJU-L5 has one camera: export.json records every file's K (and the shared one, null when they
+    differ), the command warns, and its progress is labelled `export`."""
+    src = _shards(tmp_path, "s", (64, 48), frames=3)
+    r = CliRunner().invoke(main, ["export", str(src), "--format", "zju-l5", "--out", str(tmp_path / "mixed")])
+    assert r.exit_code == 0, r.output
+    meta = json.loads((tmp_path / "mixed" / "export.json").read_text())
+    ks = meta["frame_intrinsics"]
+    assert meta["intrinsics"] is None and sorted(ks) == ["shard-00000/000000.h5", "shard-00000/000001.h5",
+                                                         "shard-00001/000002.h5"]
+    for i, rec in iter_frames(src):
+        rel = next(k for k in ks if k.endswith(f"{i:06d}.h5"))
+        scale = 640 / 64  # resized to ZJU-L5's 640×480
+        assert ks[rel]["fx"] == pytest.approx(rec["intrinsics"][0, 0] * scale, rel=1e-6)
+        with h5py.File(tmp_path / "mixed" / rel, "r") as f:
+            assert f.attrs["intrinsics_fx_fy_cx_cy"][0] == pytest.approx(ks[rel]["fx"])
+    n = len({v["fx"] for v in ks.values()})
+    assert n > 1 and f"warning: the 3 frames have {n} different intrinsics (fx " in r.stderr
+    assert meta["intrinsics_note"].startswith(f"the 3 frames have {n} different intrinsics")
+    assert "export:" in r.stderr and "generate:" not in r.stderr  # the progress line names the command
+
+    one = _shards(tmp_path, "one", (64, 48), frames=1)
+    r = CliRunner().invoke(main, ["export", str(one), "--format", "zju-l5", "--out", str(tmp_path / "same"), "-q"])
+    assert r.exit_code == 0, r.output
+    meta = json.loads((tmp_path / "same" / "export.json").read_text())
+    assert meta["intrinsics"] == meta["frame_intrinsics"]["shard-00000/000000.h5"] and "warning" not in r.stderr

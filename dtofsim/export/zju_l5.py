@@ -11,7 +11,8 @@ Written (the layout the `zju-l5` adapter, `dtofsim/datasets/zju_l5.py`, reads):
                    (0, 0 where `mask` is False)
         fr         (64, 4) float32: each zone's box [y0, x0, y1, x1] in RGB pixels
         mask       (64,) bool: the zone reports a target
-    OUT/export.json               provenance and the intrinsics (no model reads it)
+    OUT/export.json               provenance and the intrinsics: `intrinsics` the shared K (null when
+                                  frames differ), `frame_intrinsics` every file's K (no model reads it)
 
 Conventions, as DELTAR's public loader and its NYUv2 simulation (`get_hist_parallel`) use them:
   * zone order is row-major from the top-left zone, index = row·8 + col, row 0 at the image top;
@@ -28,7 +29,8 @@ Conventions, as DELTAR's public loader and its NYUv2 simulation (`get_hist_paral
     `SIGMA_FLOOR_M` where the zone reports a target (DELTAR draws from Normal(mean, sigma));
   * frames of another size are resized to 640×480 (`resize_frame`: area for colour, nearest for
     depth) and the boxes scaled with them. ZJU-L5 files carry no intrinsics: K (after resizing)
-    is written to each file's attributes and to `export.json`.
+    is written to each file's attributes and, per file, to `export.json`; frames from different
+    cameras (procedural rooms vary fx) are exported with a warning, since the models assume one.
 """
 
 from __future__ import annotations
@@ -68,6 +70,17 @@ class ExportReport:
     splits: dict[str, int]
     resized_from: list[tuple[int, int]] = field(default_factory=list)  # (W, H) of resized frames
     intrinsics: dict[str, float] | None = None  # shared K after resizing; None when frames differ
+    frame_intrinsics: dict[str, dict[str, float]] = field(default_factory=dict)  # file → its K (after resizing)
+
+    def intrinsics_note(self) -> str | None:
+        """A warning when the frames do not share one camera (ZJU-L5 models assume one K), else None."""
+        if self.intrinsics is not None or not self.frame_intrinsics:
+            return None
+        fx = [k["fx"] for k in self.frame_intrinsics.values()]
+        distinct = len({tuple(k.values()) for k in self.frame_intrinsics.values()})
+        return (f"the {self.frames} frames have {distinct} different intrinsics (fx {min(fx):.1f}–{max(fx):.1f} px); "
+                "models trained on ZJU-L5 assume its one camera: each frame's K is in export.json "
+                "(frame_intrinsics) and in its file's attribute intrinsics_fx_fy_cx_cy")
 
 
 def parse_split(text: str | None) -> dict[str, float]:
@@ -224,6 +237,7 @@ def export_zju_l5(shard_dir: str | Path, out_dir: str | Path, *, split: str | No
                 k = arrays["intrinsics"]
                 ks.add(tuple(np.round(k.reshape(-1), 9)))
                 rel = f"{Path(name).stem}/{int(rec['frame_index']):06d}.h5"
+                report.frame_intrinsics[rel] = _k4(k)
                 _write_h5(out / rel, arrays, {
                     "intrinsics_fx_fy_cx_cy": np.array([k[0, 0], k[1, 1], k[0, 2], k[1, 2]]),
                     "source": str(rec.get("source", "")), "frame_index": int(rec["frame_index"]),
@@ -235,10 +249,12 @@ def export_zju_l5(shard_dir: str | Path, out_dir: str | Path, *, split: str | No
                     on_frame(1)
     assert profile is not None
     report.splits = {k: len(v) for k, v in lists.items()}
-    report.intrinsics = _k4(np.array(next(iter(ks))).reshape(3, 3)) if len(ks) == 1 else None
+    report.intrinsics = dict(next(iter(report.frame_intrinsics.values()))) if len(ks) == 1 else None
     atomic_write_text(out / "export.json", json.dumps({
         "format": "zju-l5", "from": str(src.resolve()), "job_id": man.job_id, "sensor": profile.name,
         "frames": report.frames, "splits": report.splits, "intrinsics": report.intrinsics,
+        "intrinsics_note": "the frames' shared K" if report.intrinsics is not None else report.intrinsics_note(),
+        "frame_intrinsics": report.frame_intrinsics,
         "resized_frames": len(report.resized_from), "command": command, "dtofsim_version": __version__,
     }, indent=2) + "\n")
     atomic_write_text(out / "data.json", json.dumps(lists, indent=1) + "\n")  # last: marks a finished export
