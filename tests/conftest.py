@@ -5,16 +5,16 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from sharedkit import SHARED_DATA, skip_reason
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = REPO.parent / "shared" / "data"
 
 
 @pytest.fixture
 def shared_data() -> Path:
     """../shared/data beside the checkout; tests using it skip in a user's clone without it."""
     if not SHARED_DATA.is_dir():
-        pytest.skip(f"real data folder {SHARED_DATA} is absent (only present in the project's workspace)")
+        pytest.skip(skip_reason(SHARED_DATA))
     return SHARED_DATA
 
 

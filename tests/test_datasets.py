@@ -13,6 +13,7 @@ import pytest
 from click.testing import CliRunner
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from sharedkit import needs_shared as needs_shared_data
 
 from dtofsim import MATERIALS, Frame, Measurement, datasets
 from dtofsim.datasets import DatasetError
@@ -37,7 +38,7 @@ from fixtures_datasets import (
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
-needs_shared = pytest.mark.skipif(not SHARED.is_dir(), reason=f"real samples not found at {SHARED}")
+needs_shared = needs_shared_data()
 
 
 def toml(tmp_path: Path, body: str, name: str = "datasets.toml") -> Path:

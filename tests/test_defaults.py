@@ -70,3 +70,24 @@ def test_eval_default_prior_on_fresh_shards_is_refused_up_front(fresh, tmp_path)
     r = CliRunner().invoke(main, ["eval", "--checkpoint", str(tmp_path / "run" / "best.pt"), "--shards", str(fresh),
                                   "--prior", "synthetic", "--max-items", "1"])
     assert r.exit_code == 0, r.output
+
+
+def test_tests_that_need_shared_data_skip_with_one_wording() -> None:
+    """Issue 24 §4: the skip reasons of tests that need ../shared were worded three ways; every
+    such test now goes through `sharedkit` (the `shared_data` fixture or `needs_shared`)."""
+    import re
+    from pathlib import Path
+
+    from sharedkit import SHARED_DATA, skip_reason
+
+    assert skip_reason(SHARED_DATA / "dtof" / "x") == (
+        "needs ../shared/data/dtof/x (real data beside the project's checkout; absent in a user's clone)")
+    offenders = []
+    for path in sorted(Path(__file__).parent.glob("*.py")):
+        if path.name == "sharedkit.py":
+            continue
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            if re.search(r"skipif\(|pytest\.skip\(", line) and re.search(r"shared|SHARED", line) \
+                    and "skip_reason" not in line:
+                offenders.append(f"{path.name}:{n}: {line.strip()}")
+    assert not offenders, offenders

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sharedkit import needs_shared as needs_shared_data
 
 from dtofsim.detect import DEFAULT_METHOD, METHODS, detect_anomalies
 from dtofsim.detect.robust import fit_inverse_affine, grid_background
@@ -213,7 +214,7 @@ SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
 @pytest.mark.shared_data
-@pytest.mark.skipif(not SHARED.is_dir(), reason=f"real samples not found at {SHARED}")
+@needs_shared_data()
 def test_real_structured_light_depth_clean_and_with_noise():
     """Real PrimeSense depth (Redwood, 5 frames) as the scene, l515-30x40, the synthetic prior."""
     import dtofsim

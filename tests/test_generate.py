@@ -16,6 +16,7 @@ import h5py
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from sharedkit import needs_shared as needs_shared_data
 
 from dtofsim.cli.main import main
 from dtofsim.generate.job import GenerateSpec, ResumeError, run_generate
@@ -262,7 +263,7 @@ def test_source_errors():
 
 
 @pytest.mark.shared_data
-@pytest.mark.skipif(not (SHARED_DATA / "rgbd" / "open3d-testdata").is_dir(), reason="../shared/data/rgbd absent")
+@needs_shared_data("rgbd", "open3d-testdata")
 def test_dataset_source_generates_and_refuses_too_many_frames(tmp_path):
     spec = GenerateSpec(sensor="vl53l5cx", source="redwood-sample", frames=3, seed=0, shard_size=2,
                         resolution=(160, 120), keep_histogram=False)

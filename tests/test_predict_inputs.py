@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from sharedkit import needs_shared as needs_shared_data
 
 from dtofsim import load_profile
 from dtofsim.cli.main import main
@@ -162,7 +163,7 @@ def test_a_prior_model_without_a_prior_points_to_the_no_prior_model() -> None:
 
 
 @pytest.mark.shared_data
-@pytest.mark.skipif(not SHARED_ETH.is_dir(), reason=f"ETH Matrix-ToF captures not found at {SHARED_ETH}")
+@needs_shared_data("dtof", "vl53l5cx-eth-matrix-tof")
 def test_real_eth_flight_log() -> None:
     folder = next(p.parent for p in sorted(SHARED_ETH.rglob("state_ToF.csv")))
     z = load_zones(folder, load_profile("vl53l5cx"), index=10, rgb_shape=(480, 640))

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sharedkit import needs_shared as needs_shared_data
 
 from dtofsim import MATERIALS
 from dtofsim.renderers import procedural_frame, render_scene
@@ -17,7 +18,7 @@ from dtofsim.renderers.variant import choose_variant
 from scenekit import scene_xml
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "mitsuba"
-needs_shared = pytest.mark.skipif(not SHARED.is_dir(), reason=f"shared Mitsuba scenes not found at {SHARED}")
+needs_shared = needs_shared_data("mitsuba")
 
 W, H = 64, 48
 
