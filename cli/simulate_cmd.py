@@ -35,9 +35,11 @@ from .options import library_error, parse_components, parse_resolution
 @click.option("--views", type=click.Choice(["fixed", "jitter", "random"]), default="fixed", show_default=True,
               help="camera of a scene:PATH frame: the scene's own, near it, or random inside the scene "
                    "(drawn from the frame's seed stream, --seed and --index).")
+@click.option("--verbose", "-v", is_flag=True,
+              help="also print the full simulation configuration (every component's parameters), one setting a line.")
 def simulate(sensor: str, source: str, index: int, seed: int, preset: str, components: tuple[str, ...] | None,
              resolution: tuple[int, int] | None, datasets_file: str | None, out: str | None, preview: str | None,
-             units_to_m: float, views: str) -> None:
+             units_to_m: float, views: str, verbose: bool) -> None:
     """Simulate one frame and print what the zones returned, by label."""
     import dtofsim
     from dtofsim.generate.plausibility import implausible
@@ -53,7 +55,11 @@ def simulate(sensor: str, source: str, index: int, seed: int, preset: str, compo
         m = dtofsim.simulate(frame, profile, seed=seed, sample_id=index, preset=preset, components=components)
     except (ValueError, FileNotFoundError) as exc:
         raise library_error(exc, {"source": "--source", "views": "--views", "units_to_m": "--units-to-m"}) from None
-    click.echo(m.config)
+    click.echo(f"{frame.source or source} through {profile.name}, preset {preset}"
+               + (f" + {','.join(components) or 'no components'}" if components is not None else "")
+               + f", seed {seed}, frame {index}" + ("" if verbose else " (--verbose: the full configuration)"))
+    if verbose:
+        click.echo("\n".join(f"  {line}" for line in config_lines(m.config)))
     why = implausible(frame, m, profile)
     if why is not None:
         click.echo(f"warning: {why}", err=True)
@@ -73,3 +79,28 @@ def simulate(sensor: str, source: str, index: int, seed: int, preset: str, compo
 
         preview_panel(frame, m, preview, bin_width_m=profile.histogram.bin_m, profile=profile)  # as shard previews
         click.echo(f"wrote {preview}")
+
+
+def _split_top(text: str, sep: str) -> list[str]:
+    """`text` split at `sep` where it is outside all brackets."""
+    parts, depth, start = [], 0, 0
+    for i, ch in enumerate(text):
+        depth += 1 if ch in "[(" else -1 if ch in "])" else 0
+        if depth == 0 and text.startswith(sep, i):
+            parts.append(text[start:i])
+            start = i + len(sep)
+    return [*parts, text[start:]]
+
+
+def config_lines(config: str) -> list[str]:
+    """`Measurement.config` (one `; `-separated line of ~900 characters) split into its settings,
+    each component of a `name=[a(...), b(...)]` list on a line of its own."""
+    out = []
+    for line in _split_top(config, "; "):
+        key, eq, rest = line.partition("=[")
+        if eq and rest.endswith("]"):
+            out.append(f"{key}:")
+            out.extend(f"  {part}" for item in _split_top(rest[:-1], "; ") for part in _split_top(item, ", "))
+        else:
+            out.append(line)
+    return out

@@ -91,3 +91,25 @@ def test_tests_that_need_shared_data_skip_with_one_wording() -> None:
                     and "skip_reason" not in line:
                 offenders.append(f"{path.name}:{n}: {line.strip()}")
     assert not offenders, offenders
+
+
+def test_simulate_prints_a_short_header_and_the_configuration_on_request() -> None:
+    """Issue 24 §4: `simulate` printed a ~900-character configuration line before its table."""
+    args = ["simulate", "--sensor", "vl53l5cx", "--source", "synthetic", "--resolution", "80x60"]
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 0, r.output
+    assert max(len(line) for line in r.output.splitlines()) < 110
+    assert r.output.startswith("synthetic[0] through vl53l5cx, preset depthor++, seed 0, frame 0")
+    assert "zones," in r.output and "od(" not in r.output
+    r = CliRunner().invoke(main, [*args, "--verbose"])
+    assert r.exit_code == 0, r.output
+    lines = r.output.splitlines()
+    assert "  components:" in lines and any(line.startswith("    od(max_shift_zones=") for line in lines)
+    assert "    reports=perpendicular" in lines and "  physics=gt" in lines
+
+
+def test_config_lines_split_only_outside_brackets() -> None:
+    from dtofsim.cli.simulate_cmd import config_lines
+
+    assert config_lines("a=1; c=[x(p=(1, 2), q=3), y(r=4); s=t]; b=2") == [
+        "a=1", "c:", "  x(p=(1, 2), q=3)", "  y(r=4)", "  s=t", "b=2"]
