@@ -100,9 +100,9 @@ def depth_colour_image(depth_m: np.ndarray, vmin: float | None = None, vmax: flo
                     (0, 0, 0), thick, cv2.LINE_AA)
     # the label, written bottom to top along the bar
     lw, lh = cv2.getTextSize(label, font, 0.5 * scale, thick)[0]
-    strip = np.full((lh + 2 * pad, max(lw + 2, 1), 3), 255, np.uint8)
-    cv2.putText(strip, label, (1, lh + pad // 2), font, 0.5 * scale, (0, 0, 0), thick, cv2.LINE_AA)
-    strip = cv2.rotate(strip, cv2.ROTATE_90_COUNTERCLOCKWISE)
+    flat = np.full((lh + 2 * pad, max(lw + 2, 1), 3), 255, np.uint8)
+    cv2.putText(flat, label, (1, lh + pad // 2), font, 0.5 * scale, (0, 0, 0), thick, cv2.LINE_AA)
+    strip = np.ascontiguousarray(np.rot90(flat))  # written bottom to top
     x0 = width - strip.shape[1] - pad // 2
     sh = min(strip.shape[0], h)
     y0 = (h - sh) // 2
