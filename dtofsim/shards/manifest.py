@@ -64,6 +64,7 @@ def check_shard_name(name: Any, where: str = "shard") -> str:
                          "(expected shard-NNNNN.h5, no folders)")
     return name
 _HEX_FIELDS = ("sha256", "content_sha256")
+_STORE_URL = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]*://|(s3a?|gs|gcs|az|abfss?|memory|https?):/)")
 
 
 def _is_int(value: Any) -> bool:
@@ -216,11 +217,20 @@ class Manifest:
         For `verify`, which reports every problem in one run: a malformed record is left out
         (and named), the others are kept. Anything wrong outside "shards" is fatal (ValueError).
         """
+        if _STORE_URL.match(str(directory)):  # dtofsim.shards.store reads those (Path() turns :// into :/)
+            raise ValueError(f"{directory}: an object store's URL; this reads shard folders only (generate, "
+                             "shards verify/info and ShardDataset take URLs; copy the prefix to a folder first)")
         path = Path(directory) / MANIFEST_NAME
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no manifest (is this a dtofsim shard directory?)")
+        return cls.parse_lenient(path.read_bytes(), str(path))
+
+    @classmethod
+    def parse_lenient(cls, content: bytes, path: str) -> tuple[Manifest, list[str]]:
+        """`load_lenient` of a manifest's bytes; `path` names it in messages (a file, or an
+        object store's key: dtofsim.shards.store)."""
         try:
-            data = json.loads(path.read_bytes().decode("utf-8"))
+            data = json.loads(content.decode("utf-8"))
         except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as err:
             raise ValueError(f"{path}: not valid JSON ({err})") from err
         if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
