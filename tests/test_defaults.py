@@ -38,7 +38,7 @@ def test_train_library_checks_the_prior_first(fresh, tmp_path) -> None:
 
     ds = ShardDataset(fresh)
     modes, missing = prior_modes(ds)
-    assert modes == ("none", "synthetic") and [p.name for p in missing] == ["shard-00000.h5", "shard-00001.h5"]
+    assert modes == ("none", "synthetic") and [p.rpartition("/")[2] for p in missing] == ["shard-00000.h5", "shard-00001.h5"]
     with pytest.raises(ValueError, match=r"prior='shard': train_set .*prior='none' or prior='synthetic'"):
         Trainer(TrainConfig(model="tiny", steps=1, prior="shard"), ds, None, tmp_path / "run")
     assert not (tmp_path / "run").exists()

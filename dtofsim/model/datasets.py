@@ -25,30 +25,24 @@ def open_shards(directory: str | Path, option: str = "--shards") -> Dataset:
     return ds
 
 
-def _shard_files(dataset: Any) -> list[Path]:
-    """The shard files behind a ShardDataset, a ConcatDataset of them or a Subset (else none)."""
+def _shard_datasets(dataset: Any) -> list[Any]:
+    """The ShardDatasets behind a dataset: itself, a ConcatDataset's parts or a Subset's base."""
     if hasattr(dataset, "datasets"):  # ConcatDataset
-        return [f for d in dataset.datasets for f in _shard_files(d)]
+        return [d for part in dataset.datasets for d in _shard_datasets(part)]
     if hasattr(dataset, "dataset") and hasattr(dataset, "indices"):  # Subset
-        return _shard_files(dataset.dataset)
-    names, root = getattr(dataset, "_names", None), getattr(dataset, "root", None)
-    return [Path(root) / n for n in names] if names is not None and root is not None else []
+        return _shard_datasets(dataset.dataset)
+    return [dataset] if hasattr(dataset, "_names") and hasattr(dataset, "_file") else []
 
 
-def prior_modes(dataset: Any) -> tuple[tuple[str, ...], list[Path]]:
-    """The `--prior` modes a dataset supports, and its shards without a stored `mde_inv`.
+def prior_modes(dataset: Any) -> tuple[tuple[str, ...], list[str]]:
+    """The `--prior` modes a dataset supports, and its shards (DIR/NAME) without a stored `mde_inv`.
 
     `none` and `synthetic` need only the ground truth every shard stores; `shard` needs every
     shard to hold `mde_inv` (`dtofsim detect DIR --prior P --store-prior` or
     `dtofsim.mde.store` attach one; fresh `dtofsim generate` output has none). Reads each
-    shard's dataset names only."""
-    from ..shards.reader import open_shard
-
-    missing = []
-    for path in _shard_files(dataset):
-        with open_shard(path) as f:
-            if "mde_inv" not in f:
-                missing.append(path)
+    shard's dataset names only, through the dataset's own handles (local or object store)."""
+    missing = [f"{ds.root}/{name}" for ds in _shard_datasets(dataset) for name in ds._names
+               if "mde_inv" not in ds._file(name)]
     return (("none", "synthetic") if missing else ("none", "shard", "synthetic")), missing
 
 
@@ -60,11 +54,11 @@ def check_prior(dataset: Any, mode: str, option: str = "--shards") -> None:
     modes, missing = prior_modes(dataset)
     if not missing:
         return
-    first = missing[0]
+    folder, _, name = missing[0].rpartition("/")
     more = f" and {len(missing) - 1} more" if len(missing) > 1 else ""
     raise ValueError(
-        f"prior='shard': {option} {first.parent}: {first.name}{more} store no MDE prior (mde_inv; fresh "
+        f"prior='shard': {option} {folder}: {name}{more} store no MDE prior (mde_inv; fresh "
         f"`dtofsim generate` output has none). These shards support "
         f"{' or '.join(repr(m).join(('prior=', '')) for m in modes)}: 'synthetic' derives a prior from the "
         "ground truth, 'none' trains the no-prior model; or attach a prior first with "
-        f"`dtofsim detect {first.parent} --prior synthetic --store-prior`")
+        f"`dtofsim detect {folder} --prior synthetic --store-prior`")
