@@ -59,6 +59,28 @@ def test_preview_cli_from_shards(tmp_path):
     assert not (tmp_path / "b.png").exists()
 
 
+def test_shard_preview_draws_what_is_stored_without_torch_or_the_simulator(tmp_path):
+    """Issue 24 §3: a shard frame's preview reads that frame (no re-simulation), in a process
+    that imports neither torch (ShardDataset) nor the simulator (scipy.signal): the start-up the
+    old path paid on every preview (bench/preview.py times it)."""
+    import subprocess
+    import sys
+
+    from dtofsim.preview import locate_frame
+
+    spec = GenerateSpec(sensor="vl53l5cx", source="synthetic", frames=3, seed=1, shard_size=2, resolution=(80, 60))
+    run_generate(spec, tmp_path / "d", progress=False, command="")
+    assert locate_frame(tmp_path / "d", 2) == ("shard-00001.h5", 0)
+    assert locate_frame(tmp_path / "d", -2) == ("shard-00000.h5", 1)
+    code = ("import sys; from dtofsim.preview import preview_index; "
+            f"preview_index({str(tmp_path / 'd')!r}, 2, {str(tmp_path / 'p.png')!r}); "
+            "print(sorted(m for m in ('torch', 'dtofsim.sim.simulate', 'dtofsim.data') if m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip() == "[]"
+    assert imread(tmp_path / "p.png").shape[2] in (3, 4)
+
+
 def test_histogram_axis_is_range_in_metres_with_bins_on_top():
     """Issue 15 item 8: one axis for both preview paths; bin b is centred at (b + ½)·bin_m, as the
     simulator bins returns."""
