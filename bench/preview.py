@@ -6,7 +6,9 @@ that frame alone from the manifest and the shard and places the panels by hand (
 Neither re-simulates: both draw what the shard stores. The old module is taken from git
 (`--old-rev`, default the commit before the change) and loaded beside the current one.
 
-Two figures, rounds interleaved (old, new, old, new, ...), medians printed with the load:
+Two figures, rounds interleaved (old, new, old, new, ...), medians printed with the load, each as
+wall time and as CPU time (user + system; on a shared machine the CPU time is what an idle core
+would take, the wall time what this run waited):
   * warm: the call alone in one process (imports done), `preview_index(DIR, i, out)`;
   * cold: a fresh `python` process per preview, imports included (what a user waits for);
     the old cold process also imports the simulator, as `import dtofsim` did then.
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -77,25 +80,32 @@ def main() -> None:
 
         warm: dict[str, list[float]] = {"old": [], "new": []}
         cold: dict[str, list[float]] = {"old": [], "new": []}
+        warm_cpu: dict[str, list[float]] = {"old": [], "new": []}
+        cold_cpu: dict[str, list[float]] = {"old": [], "new": []}
         fns = {"old": old.preview_index, "new": preview_index}
         for fn in fns.values():  # warm-up: imports, fonts
             fn(shards, 0, tmp / "warm.png")
         for r in range(args.rounds):
             for name in ("old", "new"):
-                t = time.perf_counter()
+                t, c = time.perf_counter(), time.process_time()
                 fns[name](shards, r % 4, tmp / f"{name}.png")
                 warm[name].append(time.perf_counter() - t)
+                warm_cpu[name].append(time.process_time() - c)
             for name, code in (("old", _COLD_OLD), ("new", _COLD_NEW)):
                 line = code.format(f=str(old_file), d=shards, i=r % 4, o=str(tmp / f"cold-{name}.png"))
+                before = resource.getrusage(resource.RUSAGE_CHILDREN)
                 t = time.perf_counter()
                 subprocess.run([sys.executable, "-c", line], check=True, cwd=REPO)
                 cold[name].append(time.perf_counter() - t)
+                after = resource.getrusage(resource.RUSAGE_CHILDREN)
+                cold_cpu[name].append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
         load = os.getloadavg()
         print(f"preview of a shard frame ({shards}), {args.rounds} interleaved rounds, median s; "
               f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs")
-        for label, times in (("warm (call only)", warm), ("cold (fresh process)", cold)):
+        for label, times in (("warm (call only), wall", warm), ("warm (call only), CPU", warm_cpu),
+                             ("cold (fresh process), wall", cold), ("cold (fresh process), CPU", cold_cpu)):
             o, n = float(np.median(times["old"])), float(np.median(times["new"]))
-            print(f"  {label:<22s} old {o:6.2f} s   new {n:6.2f} s   new/old {n / o:5.2f}")
+            print(f"  {label:<28s} old {o:6.2f} s   new {n:6.2f} s   new/old {n / o:5.2f}")
 
 
 if __name__ == "__main__":
