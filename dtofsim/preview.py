@@ -267,11 +267,18 @@ def preview_index(directory: str | Path, index: int, out_path: str | Path, zone:
     reads only that frame, without torch: `dtofsim preview` is meant to take about a second
     (`bench/preview.py`)."""
     from .shards.reader import attrs_dict, open_shard, read_frame, to_frame, to_measurement
+    from .shards.schema import SchemaError
 
     name, i = locate_frame(directory, index)
-    with open_shard(Path(directory) / name) as f:
-        attrs = attrs_dict(f)
-        rec = read_frame(f, i)
+    path = Path(directory) / name
+    try:
+        with open_shard(path) as f:
+            attrs = attrs_dict(f)
+            rec = read_frame(f, i)
+    except SchemaError as err:  # name the shard the frame is in
+        if str(path) in str(err):
+            raise
+        raise SchemaError(f"{path}: {err}") from None
     prof = _stored_profile(attrs.get("profile_toml", ""))
     title = f"{Path(directory).name} frame {rec['frame_index']} ({attrs['sensor']}, preset {attrs['preset']})"
     bin_m = None if prof is None else float(prof.histogram.bin_m)
