@@ -1,5 +1,6 @@
-"""Images people look at: colourised depth with its colour bar, `predict --preview`'s panel and
-`render`'s labelled panels.
+"""Outputs people look at: colourised depth with its colour bar, `predict --preview`'s panel,
+`render`'s labelled panels, and what they say in words (`zone_counts` for `predict`,
+`capture_name` for `sensors fit`'s figure titles).
 
 A uint16-millimetre depth PNG is exact but looks black in a viewer (1–5 m is 1000–5000 of 65535);
 `depth_colour_image` maps depth to the turbo colour map between two stated limits and draws a
