@@ -119,12 +119,101 @@ def test_synthetic_sees_mirror_surface_and_fills_unknown():
     depth = fr.depth.copy()
     depth[0:4, 0:4] = 0  # unknown GT
     inv, _ = mde.load("synthetic", strength=0.0).predict(fr.with_(depth=depth), np.random.default_rng(0))
-    # the mirror pixels carry the mirror surface (GT) depth, not a reflected scene
+    # at strength 0 the mirror pixels carry the mirror surface (GT) depth: the exact inverse depth
     k = inv[20, 20] * depth[20, 20]
     np.testing.assert_allclose(inv[5:15, 40:60] * depth[5:15, 40:60], k, rtol=1e-5)
     assert np.isfinite(inv).all() and (inv[0:4, 0:4] > 0).all()
     with pytest.raises(ValueError, match="no known depth"):
         mde.load("synthetic").predict(np.zeros((4, 4)))
+
+
+ONLY = dict(warp=0.0, blur_frac=0.0, noise=0.0, drift=0.0, edge_shift_frac=0.0, texture=0.0,
+            mirror_read=0.0, glass_read=0.0, shift_frac=0.0)
+
+
+def _exactness(inv, depth):
+    """inv · depth / its median: 1 where the prior is the true inverse depth up to the scale."""
+    r = inv * depth
+    return r / np.median(r)
+
+
+def test_synthetic_reads_mirror_as_reflection_and_glass_as_what_is_behind():
+    fr = make_frame(mirror=True)
+    mat = fr.material.copy()
+    mat[30:40, 50:60] = 4  # glass in front of the ramp: behind it, the surroundings
+    depth = fr.depth.copy()
+    depth[30:40, 50:60] = 0.8  # the pane itself is nearer than what it shows
+    fr = fr.with_(material=mat, depth=depth)
+    never = mde.load("synthetic", **ONLY).predict(fr, np.random.default_rng(0))[0]
+    np.testing.assert_allclose(_exactness(never, depth), 1.0, rtol=1e-5)  # reads off: the surfaces
+    inv = mde.load("synthetic", **{**ONLY, "mirror_read": 1.0, "glass_read": 1.0}).predict(
+        fr, np.random.default_rng(0))[0]
+    e = _exactness(inv, depth)
+    outside = (mat != 3) & (mat != 4)
+    np.testing.assert_allclose(e[outside], 1.0, rtol=1e-5)
+    assert (e[5:15, 40:60] < 0.75).all()  # the mirror reads much deeper than its surface (a virtual room)
+    seen = 1.0 / (inv[30:40, 50:60] / np.median(inv[outside] * depth[outside]))  # depth the prior reads
+    np.testing.assert_allclose(seen[:, 0], depth[30:40, 49], rtol=1e-4)  # the surface just outside it
+    assert (seen > 0.8).all()
+    # a bare depth array has no material mask: the term is skipped, nothing fails
+    bare = mde.load("synthetic", **{**ONLY, "mirror_read": 1.0}).predict(depth, np.random.default_rng(0))[0]
+    np.testing.assert_allclose(_exactness(bare, depth), 1.0, rtol=1e-5)
+
+
+def test_synthetic_copies_texture_and_displaces_edges():
+    h, w = 64, 96
+    depth = np.full((h, w), 2.0, np.float32)
+    rgb = np.full((h, w, 3), 120, np.uint8)
+    rgb[:, 40:44] = 250  # a painted stripe on a flat wall: no depth edge
+    fr = Frame(rgb=rgb, depth=depth, intrinsics=intrinsics_matrix(60, 60, w / 2, h / 2))
+    tex = mde.load("synthetic", **{**ONLY, "texture": 0.1}).predict(fr, np.random.default_rng(0))[0]
+    assert tex[:, 41].mean() > 1.01 * tex[:, 10].mean()  # the bright stripe comes out as a bump
+    assert np.ptp(mde.load("synthetic", **ONLY).predict(fr, np.random.default_rng(0))[0]) < 1e-6
+    step = depth.copy()
+    step[:, 48:] = 4.0  # a depth edge at x = 48
+    out = mde.load("synthetic", **{**ONLY, "edge_shift_frac": 0.05}).predict(step, np.random.default_rng(1))[0]
+    amp = 0.05 * w
+    moved = (out < 0.5 * (out.max() + out.min()))  # the far side after the shift
+    first = moved.argmax(1)  # per row, where the far side starts
+    assert np.abs(first - 48).max() <= np.ceil(3.5 * amp) and np.abs(first - 48).max() >= 1
+
+
+def test_synthetic_rejects_bad_parameters_and_shapes():
+    with pytest.raises(ValueError, match="mirror_read"):
+        mde.load("synthetic", mirror_read=1.5)
+    with pytest.raises(ValueError, match="texture"):
+        mde.load("synthetic", texture=-1)
+    from dtofsim.mde.synthetic import GroundTruthView
+
+    fr = make_frame()
+    with pytest.raises(ValueError, match="material shape"):
+        mde.load("synthetic").predict(GroundTruthView(fr.depth, fr.rgb, np.ones((3, 3), np.uint8)))
+    with pytest.raises(ValueError, match="rgb shape"):
+        mde.load("synthetic").predict(GroundTruthView(fr.depth, fr.rgb[:4]))
+    # a float (H, W, 3) image in [0, 1] (training items) reads like the uint8 one
+    a = mde.load("synthetic").predict(GroundTruthView(fr.depth, fr.rgb, fr.material), np.random.default_rng(2))[0]
+    b = mde.load("synthetic").predict(GroundTruthView(fr.depth, fr.rgb / 255.0, fr.material),
+                                      np.random.default_rng(2))[0]
+    np.testing.assert_allclose(a, b, rtol=1e-5)
+
+
+def test_aligned_errors_protocol_and_calibration_on_numpy_rooms():
+    from dtofsim.generate.sources import synthetic_frame
+    from dtofsim.mde.calibration import aligned_errors
+
+    fr = make_frame()
+    exact = 3.0 / fr.depth + 0.2  # an affine of the true inverse depth
+    e = aligned_errors(exact, fr.depth)
+    assert e["absrel"] < 1e-6 and e["d1"] == 1.0
+    with pytest.raises(ValueError, match="differs"):
+        aligned_errors(exact[:, :3], fr.depth)
+    # the defaults err like Depth Anything zero-shot (docs/MDE.md §3): a wide but failing band
+    prior = mde.load("synthetic")
+    rows = [aligned_errors(prior.predict(f, np.random.default_rng(np.random.SeedSequence([5, i])))[0], f.depth)
+            for i, f in enumerate(synthetic_frame(100 + i, 160, 120) for i in range(6))]
+    absrel = np.mean([r["absrel"] for r in rows])
+    d1 = np.mean([r["d1"] for r in rows])
+    assert 0.02 < absrel < 0.10 and 0.90 < d1 < 0.999
 
 
 def test_sample_at_uv_and_relative():
