@@ -27,7 +27,7 @@ from .measurement import sparse_map
 from .shards.manifest import Manifest
 from .shards.reader import attrs_dict, open_shard, parse_components, read_frame, to_frame
 
-__all__ = ["ShardDataset", "SensorBatchSampler", "collate_mixed", "epoch_seed"]
+__all__ = ["ShardDataset", "SensorBatchSampler", "collate_mixed", "epoch_seed", "item_at"]
 
 ZONE_KEYS = ("zone_depth", "zone_valid", "zone_label", "zone_uv")
 
@@ -65,8 +65,11 @@ class ShardDataset(Dataset):
     planar GT m, 0 = unknown; "sparse" (1,H,W) zone depths splatted to pixels, 0 = none;
     "zone_depth" (R,C) float32 NaN = none; "zone_valid" (R,C) bool; "zone_label" (R,C) uint8
     codes as int64; "zone_uv" (R,C,2) pixel x, y; "intrinsics" (3,3) float32; "mde_inv"
-    (1,H,W) when stored; "max_range_m" scalar float32; "index" int64 position in this dataset
-    (equal to the job's frame index when the directory is complete).
+    (1,H,W) when stored; "material" (1,H,W) uint8 material codes when stored (the synthetic
+    MDE prior reads mirrors and glass from it, docs/MDE.md §2.1); "max_range_m" scalar float32;
+    "index" int64 position in this dataset (equal to the job's frame index when the directory is
+    complete). `item(index, epoch)` gives the item of another re-simulation epoch (training
+    draws fresh zones per epoch through it, `dtofsim.model.train`).
 
     Args:
         root: a directory written by `dtofsim generate` (its manifest lists the shards).
@@ -140,14 +143,14 @@ class ShardDataset(Dataset):
         name, i = self.locate(index)
         return read_frame(self._file(name), i)
 
-    def _simulate(self, rec: dict[str, Any]) -> dict[str, Any]:
+    def _simulate(self, rec: dict[str, Any], epoch: int) -> dict[str, Any]:
         from .sim.baselines.prep import prepare_frame
         from .sim.simulate import simulate
 
         if self._profile is None:
             self._profile = _profile_from_text(self.attrs["profile_toml"], f"{self.root}/{self._names[0]}:profile_toml")
         frame = prepare_frame(self.preset, to_frame(rec))  # a baseline's own GT pre-processing
-        m = simulate(frame, self._profile, seed=epoch_seed(self.root_seed, self.epoch),
+        m = simulate(frame, self._profile, seed=epoch_seed(self.root_seed, epoch),
                      sample_id=int(rec["frame_index"]), preset=self.preset, components=self.components,
                      keep_histogram=False)
         rec = dict(rec)
@@ -155,11 +158,17 @@ class ShardDataset(Dataset):
         return rec
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
-        keys = None if self.resimulate else ("rgb", "depth", "intrinsics", "mde_inv", "frame_index", *ZONE_KEYS)
+        return self.item(index)
+
+    def item(self, index: int, epoch: int | None = None) -> dict[str, torch.Tensor]:
+        """The item at `index`; re-simulated for `epoch` (default: the dataset's) when `resimulate`,
+        else the stored zones (the epoch is then ignored)."""
+        keys = None if self.resimulate else ("rgb", "depth", "intrinsics", "mde_inv", "material", "frame_index",
+                                             *ZONE_KEYS)
         name, i = self.locate(index)
         rec = read_frame(self._file(name), i, keys)
         if self.resimulate:
-            rec = self._simulate(rec)
+            rec = self._simulate(rec, self.epoch if epoch is None else int(epoch))
         h, w = rec["depth"].shape
         sparse = sparse_map(rec["zone_depth"], rec["zone_valid"], rec["zone_uv"], (h, w))
         item = {
@@ -176,6 +185,8 @@ class ShardDataset(Dataset):
         }
         if "mde_inv" in rec:
             item["mde_inv"] = torch.from_numpy(rec["mde_inv"].astype(np.float32, copy=False))[None]
+        if "material" in rec:
+            item["material"] = torch.from_numpy(np.asarray(rec["material"], np.uint8))[None]
         return self.transform(item) if self.transform is not None else item
 
     def close(self) -> None:
@@ -189,6 +200,15 @@ class ShardDataset(Dataset):
                 self.close()
         except Exception:
             pass
+
+
+def item_at(dataset: Any, index: int, epoch: int) -> dict[str, torch.Tensor]:
+    """`dataset[index]` as re-simulation epoch `epoch` would give it: through `Subset`s down to a
+    dataset with `item(index, epoch)` (a `ShardDataset`); any other dataset ignores the epoch."""
+    while isinstance(dataset, torch.utils.data.Subset):
+        dataset, index = dataset.dataset, dataset.indices[index]
+    item = getattr(dataset, "item", None)
+    return item(index, epoch) if callable(item) else dataset[index]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -10,11 +10,12 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
-from dtofsim.data import ShardDataset, epoch_seed
+from dtofsim.data import ShardDataset, epoch_seed, item_at
 from dtofsim.generate.job import GenerateSpec, run_generate
 from dtofsim.measurement import sparse_map
 
-KEYS = {"rgb", "depth", "sparse", "zone_depth", "zone_valid", "zone_label", "zone_uv", "intrinsics", "max_range_m", "index"}
+KEYS = {"rgb", "depth", "sparse", "zone_depth", "zone_valid", "zone_label", "zone_uv", "intrinsics", "max_range_m", "index",
+        "material"}  # material: stored by every source here (optional in general, like mde_inv)
 
 
 @pytest.fixture(scope="module")
@@ -38,10 +39,12 @@ def test_item_keys_shapes_and_values(shard_dir):
     assert item["zone_depth"].shape == (8, 8) and item["zone_valid"].dtype == torch.bool
     assert item["zone_uv"].shape == (8, 8, 2) and item["intrinsics"].shape == (3, 3)
     assert item["max_range_m"].item() == pytest.approx(4.0) and item["index"].item() == 3
+    assert item["material"].shape == (1, 36, 48) and item["material"].dtype == torch.uint8
     with h5py.File(shard_dir / "shard-00001.h5", "r") as f:
         np.testing.assert_array_equal(item["rgb"].numpy(), f["rgb"][1].transpose(2, 0, 1) / np.float32(255))
         np.testing.assert_array_equal(item["depth"][0].numpy(), f["depth"][1])
         np.testing.assert_array_equal(item["zone_depth"].numpy(), f["zone_depth"][1])
+        np.testing.assert_array_equal(item["material"][0].numpy(), f["material"][1])
         want = sparse_map(f["zone_depth"][1], f["zone_valid"][1], f["zone_uv"][1], (36, 48))
     np.testing.assert_array_equal(item["sparse"][0].numpy(), want)
     assert (item["sparse"] > 0).sum() > 0
@@ -77,6 +80,11 @@ def test_resimulate_is_fresh_per_epoch_and_reproducible(shard_dir):
 
     assert not same(a, b) and not same(a, stored)
     assert epoch_seed(2, 0) != epoch_seed(2, 1)
+    # another epoch's draw on request, also through Subsets (what training asks for, per epoch)
+    fresh = ShardDataset(shard_dir, resimulate=True)
+    assert same(fresh.item(1, 1), b) and same(fresh.item(1, 0), a)
+    sub = torch.utils.data.Subset(torch.utils.data.Subset(fresh, [4, 1]), [1])
+    assert same(item_at(sub, 0, 1), b) and same(item_at(ShardDataset(shard_dir), 1, 5), stored)
 
 
 def test_resimulate_with_another_preset(shard_dir):

@@ -10,6 +10,12 @@ epoch e is a permutation drawn from `SeedSequence([seed, e])`, so a resumed run 
 batches the uninterrupted run would have seen. Model selection (best.pt) uses the validation
 split only.
 
+Data: every training item is asked for as (index, epoch), so a dataset that re-simulates
+(`ShardDataset(resimulate=True)`, the default of `dtofsim train` and `dtofsim ablate`) draws fresh
+zones each epoch, and with `augment` (default on) each item is flipped, cropped and colour-jittered
+consistently for RGB, prior, zones and GT (`dtofsim.model.augment`), seeded by (seed, epoch,
+index). Validation items are neither augmented nor re-drawn: every validation sees the same data.
+
 Speed (bench/train_small.py): the synthetic prior is computed by the dataset wrapper (in the
 DataLoader workers when `num_workers` > 0, overlapping the step, and cached), batches are
 prefetched, the model may run channels-last, and on CUDA under bfloat16 autocast
@@ -35,6 +41,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 
 from .. import metrics as M
 from ..atomic import atomic_write_text
+from .augment import Augment
 from .checkpoint import load_checkpoint, save_checkpoint
 from .configs import get_config
 from .device import PRECISIONS, autocast, autocast_dtype, resolve_device
@@ -66,6 +73,7 @@ class TrainConfig:
         device: auto | cpu | cuda | cuda:N (auto: CUDA when available).
         precision: auto | fp32 | bf16 | fp16 autocast (auto: bf16 on CUDA, fp32 on the CPU).
         channels_last: run the convolutions in channels-last memory format.
+        augment: flip / crop / colour-jitter the training items (`dtofsim.model.augment.Augment()`).
     """
 
     model: str = "tiny"
@@ -85,6 +93,7 @@ class TrainConfig:
     device: str = "cpu"
     precision: str = "auto"
     channels_last: bool = False
+    augment: bool = True
 
     def __post_init__(self) -> None:
         if self.steps < 1:
@@ -99,29 +108,33 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.num_workers: must be >= 0, got {self.num_workers}")
 
 
-class EpochSampler(Sampler[list[int]]):
+class EpochSampler(Sampler[list[Any]]):
     """Batches of indices; epoch e is `permutation(n)` under SeedSequence([seed, e]).
 
     `start_step` skips the batches already consumed, so a resumed run continues the same
-    sequence. Epochs drop their last partial batch when n >= batch_size.
+    sequence. Epochs drop their last partial batch when n >= batch_size. With `with_epoch` each
+    entry is an (index, epoch) pair, the key `dtofsim.model.prior.Indexed` reads the epoch from.
     """
 
-    def __init__(self, n: int, batch_size: int, seed: int, total_steps: int, start_step: int = 0):
+    def __init__(self, n: int, batch_size: int, seed: int, total_steps: int, start_step: int = 0,
+                 with_epoch: bool = False):
         if n < 1:
             raise ValueError("EpochSampler: the training dataset is empty")
         self.n, self.batch, self.seed = n, batch_size, seed
         self.total, self.start = total_steps, start_step
         self.per_epoch = max(n // batch_size, 1)
+        self.with_epoch = with_epoch
 
-    def batch_at(self, step: int) -> list[int]:
-        """Indices of global step `step` (0-based)."""
+    def batch_at(self, step: int) -> list[Any]:
+        """Indices (or (index, epoch) pairs) of global step `step` (0-based)."""
         epoch, k = divmod(step, self.per_epoch)
         perm = np.random.default_rng(np.random.SeedSequence([self.seed, epoch])).permutation(self.n)
         if self.n < self.batch:
             perm = np.resize(perm, self.batch)
-        return perm[k * self.batch : (k + 1) * self.batch].tolist()
+        idx = perm[k * self.batch : (k + 1) * self.batch].tolist()
+        return [(i, epoch) for i in idx] if self.with_epoch else idx
 
-    def __iter__(self) -> Iterator[list[int]]:
+    def __iter__(self) -> Iterator[list[Any]]:
         for step in range(self.start, self.total):
             yield self.batch_at(step)
 
@@ -204,7 +217,7 @@ class Trainer:
     def __init__(self, cfg: TrainConfig, train_set: Dataset, val_set: Dataset | None, out_dir: str | Path,
                  resume: bool = False, model_overrides: dict[str, Any] | None = None):
         self.cfg = cfg
-        self.train_set = Indexed(train_set, cfg.prior, cfg.seed)
+        self.train_set = Indexed(train_set, cfg.prior, cfg.seed, augment=Augment() if cfg.augment else None)
         self.val_set = None if val_set is None else Indexed(val_set, cfg.prior, cfg.seed)
         self.out = Path(out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
@@ -236,7 +249,7 @@ class Trainer:
             raise FileNotFoundError(f"resume=True: {path} does not exist (nothing to resume)")
         state = load_checkpoint(path)
         saved = state.get("train_config", {})
-        for key in ("model", "steps", "batch_size", "seed", "prior", "max_lr"):
+        for key in ("model", "steps", "batch_size", "seed", "prior", "max_lr", "augment"):
             if key in saved and saved[key] != getattr(self.cfg, key):
                 raise ValueError(f"resume=True: {path}: train setting {key}={saved[key]!r} in the checkpoint, "
                                  f"{getattr(self.cfg, key)!r} now; resume with the same settings")
@@ -294,7 +307,7 @@ class Trainer:
     def run(self, log_every: int = 10) -> dict[str, Any]:
         """Train from the current step to cfg.steps; returns final losses and validation metrics."""
         cfg = self.cfg
-        sampler = EpochSampler(len(self.train_set), cfg.batch_size, cfg.seed, cfg.steps, self.step)
+        sampler = EpochSampler(len(self.train_set), cfg.batch_size, cfg.seed, cfg.steps, self.step, with_epoch=True)
         workers = cfg.num_workers
         loader = DataLoader(self.train_set, batch_sampler=sampler, num_workers=workers,
                             pin_memory=self.device.type == "cuda", persistent_workers=workers > 0,
