@@ -27,8 +27,10 @@ def toy():
 def test_a_few_dozen_steps_reduce_the_loss(toy, tmp_path, head, prior, factor):
     # (the residual head with the toy's near-exact prior starts at its base, already near the GT:
     # the no-prior variant, whose base is the points' fill, leaves it something to learn)
+    # (no augmentation: the loss is measured on the un-augmented training items this checks it fits)
     train_set, _ = toy
-    cfg = TrainConfig(model="tiny", steps=30, batch_size=2, max_lr=3e-3, prior=prior, val_every=0, ckpt_every=0)
+    cfg = TrainConfig(model="tiny", steps=30, batch_size=2, max_lr=3e-3, prior=prior, val_every=0, ckpt_every=0,
+                      augment=False)
     trainer = Trainer(cfg, train_set, None, tmp_path, model_overrides={"head": head})
     before = validate(trainer.model, train_set, prior)
     result = trainer.run()
@@ -47,7 +49,7 @@ def test_resume_continues_identically(toy, tmp_path):
     Trainer(cfg, train_set, val_set, tmp_path / "a").run()
     # interrupted run: stop after 2 steps (last.pt written at step 2), then resume to 4
     t = Trainer(cfg, train_set, val_set, tmp_path / "b")
-    sampler = EpochSampler(len(train_set), 2, 7, 2)
+    sampler = EpochSampler(len(train_set), 2, 7, 2, with_epoch=True)  # as Trainer.run asks for items
     from torch.utils.data import DataLoader
     for batch in DataLoader(t.train_set, batch_sampler=sampler):
         t.train_step(batch)
@@ -100,7 +102,13 @@ def test_evaluate_table_and_detect(toy):
     torch.manual_seed(0)
     model = build("tiny")
     res = E.evaluate(model, val_set, "shard", detect=True)
-    assert set(res) == {"model", "model+detect", "raw", "nearest", "linear", "prior-affine"}
+    assert set(res) == {"model", "model+detect", "raw", "nearest", "linear", "points-fill", "prior-affine",
+                        "prior-robust", "aligned-prior"}
+    # an untrained residual model is exactly its base: the "aligned-prior" row is its yardstick
+    for k in ("rmse", "rel", "d1"):
+        assert res["model"][k] == pytest.approx(res["aligned-prior"][k], rel=1e-5, abs=1e-7)
+    assert E.best_baseline(res)[0] in E.BASELINES and E.best_baseline({"model": res["model"]}) is None
+    assert E.best_baseline(res)[1] == min(res[n]["rmse"] for n in E.BASELINES)
     assert res["raw"]["rmse"] == 0.0 and res["raw"]["rds"] == 0.0  # toy points are exact
     assert res["prior-affine"]["rmse"] < res["nearest"]["rmse"]  # the toy prior is nearly exact
     for row in res.values():
@@ -212,7 +220,7 @@ def test_loader_workers_and_precomputed_prior_change_nothing(tmp_path):
     ds = SmoothDepthDataset(4, 48, 64, seed=3, with_prior=False)
     wrapped = Indexed(ds, "synthetic", seed=5)
     item = wrapped[2]
-    plain = batch_prior({"depth": item["depth"][None], "index": item["index"][None]}, "synthetic", 5)
+    plain = batch_prior({k: item[k][None] for k in ("depth", "rgb", "index")}, "synthetic", 5)
     assert torch.equal(item["synthetic_prior"][None], plain)
     assert torch.equal(wrapped[2]["synthetic_prior"], item["synthetic_prior"])  # cached, same map
     # a batch precomputed with another seed is not used for this seed

@@ -122,34 +122,45 @@ def normalized_fill(values: torch.Tensor, weights: torch.Tensor, sigma_px: torch
     fill = lam (G * (w v)) / (G * w) + (1 - lam) shrink_to, with G a Gaussian of per-image std
     `sigma_px` (B,), density = (G * w) s^2 (s the point spacing; ~1 on a regular grid of unit
     weights) and lam = density^4 / (density^4 + SHRINK^4), so the fill is the points' weighted
-    mean among them and falls back to `shrink_to` where none is near. The convolution runs on a grid pooled by a common factor f (sigma / f >= 2
-    pooled pixels) and is upsampled bilinearly: cost independent of sigma.
+    mean among them and falls back to `shrink_to` where none is near. The convolution runs on a
+    grid pooled by a factor f = floor(sigma / 2) of each image's own sigma (sigma / f >= 2 pooled
+    pixels) and is upsampled bilinearly: cost independent of sigma, and an image's fill does not
+    depend on the other images of its batch.
     """
     b, _, h, w = values.shape
     mask = (weights > 0).to(values.dtype)
     spacing = point_spacing_px(mask)
-    f = max(1, int(float(sigma_px.min()) // 2))
-    num, den = weights * values, weights
-    stack = torch.cat([num, den], 1)
+    factors = torch.clamp(torch.div(sigma_px, 2, rounding_mode="floor"), min=1).long()
+    num_all, den_all = weights * values, weights
+    out = torch.empty((b, 2, h, w), dtype=values.dtype, device=values.device)
+    for f in torch.unique(factors).tolist():
+        sel = (factors == f).nonzero().flatten()
+        out[sel] = _gauss_fill(torch.cat([num_all[sel], den_all[sel]], 1), sigma_px[sel], int(f), h, w)
+    num_b, den_b = out[:, :1], out[:, 1:].clamp_min(0.0)
+    density = den_b * (spacing**2).view(-1, 1, 1, 1)
+    lam = density**4 / (density**4 + SHRINK**4)  # ~1 among the points, -> 0 where none is near
+    fill = lam * num_b / den_b.clamp_min(1e-30) + (1.0 - lam) * shrink_to
+    return fill, density
+
+
+def _gauss_fill(stack: torch.Tensor, sigma_px: torch.Tensor, f: int, h: int, w: int) -> torch.Tensor:
+    """(n, 2, H, W) separable Gaussian blur of (numerator, weight) maps, on a grid pooled by f."""
+    n = stack.shape[0]
     if f > 1:
         stack = F.avg_pool2d(stack, f, f, ceil_mode=True)
     sig = (sigma_px / f).clamp_min(0.5)
     hl, wl = stack.shape[-2:]
     radius = int(min(math.ceil(3.0 * float(sig.max())), max(hl, wl)))
-    offs = torch.arange(-radius, radius + 1, device=values.device, dtype=values.dtype)
+    offs = torch.arange(-radius, radius + 1, device=stack.device, dtype=stack.dtype)
     g = torch.exp(-0.5 * (offs[None] / sig[:, None]) ** 2)
-    g = (g / g.sum(1, keepdim=True)).repeat_interleave(2, 0)  # (2B, 2R+1): num and den of each image
-    x = stack.reshape(1, 2 * b, hl, wl)
-    x = F.conv2d(x, g[:, None, :, None], padding=(radius, 0), groups=2 * b)
-    x = F.conv2d(x, g[:, None, None, :], padding=(0, radius), groups=2 * b)
-    x = x.view(b, 2, hl, wl)
+    g = (g / g.sum(1, keepdim=True)).repeat_interleave(2, 0)  # (2n, 2R+1): num and den of each image
+    x = stack.reshape(1, 2 * n, hl, wl)
+    x = F.conv2d(x, g[:, None, :, None], padding=(radius, 0), groups=2 * n)
+    x = F.conv2d(x, g[:, None, None, :], padding=(0, radius), groups=2 * n)
+    x = x.view(n, 2, hl, wl)
     if f > 1:
         x = F.interpolate(x, size=(h, w), mode="bilinear", align_corners=False)
-    num_b, den_b = x[:, :1], x[:, 1:].clamp_min(0.0)
-    density = den_b * (spacing**2).view(-1, 1, 1, 1)
-    lam = density**4 / (density**4 + SHRINK**4)  # ~1 among the points, -> 0 where none is near
-    fill = lam * num_b / den_b.clamp_min(1e-30) + (1.0 - lam) * shrink_to
-    return fill, density
+    return x
 
 
 @torch.no_grad()

@@ -14,6 +14,14 @@ Rows (all scored with `dtofsim.metrics`, per image then averaged over images):
 - prior-affine: the paper's DAv2-SR baseline - the prior fitted to the dToF points by least squares
   scale and shift. The fit is done in inverse-depth space (s * mde_inv + t ~ 1 / d at the points),
   where an MDE's affine-invariant output lives, then inverted and clipped to [1e-3, 10] m.
+- prior-robust: the same global fit made robust (Huber re-weighting, `dtofsim.model.align.
+  fit_inverse_affine`): multipath and crosstalk returns do not pull it.
+- aligned-prior: the residual model's own untrained base (`dtofsim.model.align.align_base`): the
+  robust fit plus the local normalised-convolution correction. An untrained residual model
+  returns exactly this, so it is the yardstick of the learned part (docs/METRICS.md §5).
+- points-fill: the base of the no-prior model, the points' normalised-convolution fill.
+The base rows use the evaluated model's alignment settings (`ModelConfig.align_*`), or the
+defaults without a model.
 The MIPI terms (rmae, rds, mipi) use the input sparse map; the RTSD term needs a static video
 and is not part of per-frame evaluation (see dtofsim.metrics).
 """
@@ -30,12 +38,15 @@ from torch.utils.data import DataLoader, Dataset
 
 from .. import metrics as M
 from ..detect.method import DEFAULT_METHOD
+from .align import align_base, fit_inverse_affine
+from .configs import ModelConfig
 from .device import autocast, resolve_device
 from .net import CompletionNet
 from .prior import Indexed, batch_prior
 
-__all__ = ["BASELINES", "detect_mask_sparse", "evaluate", "format_table", "interp_linear",
-           "interp_nearest", "prior_affine"]
+__all__ = ["BASELINES", "PRIOR_BASELINES", "aligned_prior", "baselines_for", "best_baseline", "detect_mask_sparse",
+           "evaluate", "format_table", "interp_linear", "interp_nearest", "points_fill", "prior_affine",
+           "prior_robust"]
 
 
 def _points(sparse: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -100,11 +111,65 @@ def detect_mask_sparse(sparse: np.ndarray, mde_inv: np.ndarray,
     return out, int(flagged.sum())
 
 
-BASELINES: dict[str, Callable[..., np.ndarray]] = {
-    "nearest": lambda s, inv: interp_nearest(s),
-    "linear": lambda s, inv: interp_linear(s),
-    "prior-affine": prior_affine,
-}
+def _maps(sparse: np.ndarray, mde_inv: np.ndarray | None) -> tuple[torch.Tensor, torch.Tensor | None]:
+    sp = torch.from_numpy(np.nan_to_num(np.asarray(sparse, np.float32), nan=0.0))[None, None]
+    return sp, None if mde_inv is None else torch.from_numpy(np.asarray(mde_inv, np.float32))[None, None]
+
+
+def prior_robust(sparse: np.ndarray, mde_inv: np.ndarray, cfg: ModelConfig | None = None) -> np.ndarray:
+    """The robust global fit of the prior to the points (the base's first step) -> depth (H, W)."""
+    cfg = cfg or ModelConfig()
+    sp, inv = _maps(sparse, mde_inv)
+    assert inv is not None
+    g, _ = fit_inverse_affine(sp, inv.clamp_min(0.0), cfg.align_iters, cfg.min_depth_m, cfg.max_depth_m)
+    return (1.0 / g)[0, 0].double().numpy()
+
+
+def aligned_prior(sparse: np.ndarray, mde_inv: np.ndarray | None, cfg: ModelConfig | None = None) -> np.ndarray:
+    """The residual head's untrained base: robust fit + local correction (or the points' fill
+    without a prior) -> depth (H, W). An untrained residual model predicts exactly this."""
+    cfg = cfg or ModelConfig()
+    sp, inv = _maps(sparse, mde_inv)
+    base = align_base(sp, inv, sigma_spacing=cfg.align_sigma_spacing, iters=cfg.align_iters,
+                      min_depth_m=cfg.min_depth_m, max_depth_m=cfg.max_depth_m)
+    return base.depth_m[0, 0].double().numpy()
+
+
+def points_fill(sparse: np.ndarray, cfg: ModelConfig | None = None) -> np.ndarray:
+    """The no-prior model's base: the points' normalised-convolution fill -> depth (H, W)."""
+    return aligned_prior(sparse, None, cfg)
+
+
+PRIOR_BASELINES = ("prior-affine", "prior-robust", "aligned-prior")
+"""The baselines that need the MDE prior (left out when there is none)."""
+
+
+def baselines_for(cfg: ModelConfig | None = None) -> dict[str, Callable[[np.ndarray, np.ndarray | None], np.ndarray]]:
+    """{name: fn(sparse, mde_inv) -> depth} of every non-learned baseline; the base rows use `cfg`'s
+    alignment settings (the evaluated model's, so "aligned-prior" is its untrained self)."""
+    return {
+        "nearest": lambda s, inv: interp_nearest(s),
+        "linear": lambda s, inv: interp_linear(s),
+        "points-fill": lambda s, inv: points_fill(s, cfg),
+        "prior-affine": lambda s, inv: prior_affine(s, inv),
+        "prior-robust": lambda s, inv: prior_robust(s, inv, cfg),
+        "aligned-prior": lambda s, inv: aligned_prior(s, inv, cfg),
+    }
+
+
+BASELINES: dict[str, Callable[..., np.ndarray]] = baselines_for()
+"""The baselines with the default alignment settings."""
+
+
+def best_baseline(rows: dict[str, dict[str, float]], key: str = "rmse") -> tuple[str, float] | None:
+    """(name, value) of the best dense non-learned row of an `evaluate` result on `key` (lower is
+    better, δ higher); "raw" (points only) and model rows are not dense baselines."""
+    names = [n for n in rows if n in BASELINES and np.isfinite(rows[n].get(key, np.nan))]
+    if not names:
+        return None
+    sign = -1.0 if key in ("d1", "d2", "d3") else 1.0
+    best = min(names, key=lambda n: sign * rows[n][key])
+    return best, float(rows[best][key])
 
 
 @torch.no_grad()
@@ -112,13 +177,16 @@ def evaluate(model: CompletionNet | None, dataset: Dataset, prior_mode: str = "s
              baselines: bool = True, seed: int = 0, batch_size: int = 2, max_items: int = 0,
              device: str | torch.device = "cpu",
              detect_method: str = DEFAULT_METHOD, precision: str = "auto",
-             per_image: dict[str, list[dict[str, float]]] | None = None) -> dict[str, dict[str, float]]:
+             per_image: dict[str, list[dict[str, float]]] | None = None,
+             base_config: ModelConfig | None = None) -> dict[str, dict[str, float]]:
     """{row name: metrics} over the dataset (see the module docstring for the rows).
 
     per_image: if given, filled with {row name: [metrics of item 0, item 1, ...]} (the per-image
     values the averages are made of; paired comparisons such as `dtofsim ablate` need them).
 
     device: auto | cpu | cuda[:N]; precision: the model's autocast (dtofsim.model.device).
+    base_config: alignment settings of the base rows without a model (default: the model's, or
+    `ModelConfig()`).
     """
     device = resolve_device(device)
 
@@ -134,6 +202,7 @@ def evaluate(model: CompletionNet | None, dataset: Dataset, prior_mode: str = "s
     removed = 0
     if model is not None:
         model.eval()
+    fns = baselines_for(model.cfg if model is not None else base_config)
     for batch in loader:
         gt = batch["depth"][:, 0].numpy().astype(np.float64)
         sparse_t = batch["sparse"].float()
@@ -169,8 +238,8 @@ def evaluate(model: CompletionNet | None, dataset: Dataset, prior_mode: str = "s
                 raw = M.compute_image(sparse[i], np.where(pts, gt[i], 0.0), sparse[i])
                 raw["ewmae"] = raw["mipi"] = float("nan")  # no image grid at isolated points
                 rows.setdefault("raw", []).append(raw)
-                for name, fn in BASELINES.items():
-                    if name == "prior-affine" and prior_np is None:
+                for name, fn in fns.items():
+                    if name in PRIOR_BASELINES and prior_np is None:
                         continue
                     p = fn(sparse[i], None if prior_np is None else prior_np[i])
                     rows.setdefault(name, []).append(M.compute_image(p, gt[i], sparse[i]))
