@@ -27,6 +27,7 @@ frames = 6
 val_frames = 2
 resolution = "64x48"
 shard_size = 4
+simulate = "stored"
 [test]
 kind = "generated"
 source = "synthetic"
@@ -328,9 +329,10 @@ def test_online_simulation_shares_one_gt_set(tmp_path: Path) -> None:
 
     from dtofsim.data import ShardDataset
 
-    text = TINY.replace("shard_size = 4", 'shard_size = 4\nsimulate = "online"')
+    text = (TINY.replace('simulate = "stored"', 'simulate = "online"').replace("seeds = [0]", "seeds = [0, 1]")
+            .replace("baselines = false", "baselines = true").replace("eval_batch_size = 3", 'eval_batch_size = 3\nselect = "last"'))
     res = run_ablation(_write(tmp_path, text), tmp_path / "out", progress=False, log=lambda m: None)
-    assert sorted(res.trained) == [("Standard", 0), ("w/o SR", 0)]
+    assert sorted(res.trained) == [("Standard", 0), ("Standard", 1), ("w/o SR", 0), ("w/o SR", 1)]
     recs = [json.loads((tmp_path / "out" / "runs" / s / "seed-0" / "run.json").read_text()) for s in ("standard", "w-o-sr")]
     assert recs[0]["train_shards"] == recs[1]["train_shards"]
     assert recs[0]["train_shards"]["job"]["preset"] == "ideal"
@@ -342,7 +344,17 @@ def test_online_simulation_shares_one_gt_set(tmp_path: Path) -> None:
     za = np.stack([a[i]["zone_valid"].numpy() for i in range(len(a))])
     zb = np.stack([b[i]["zone_valid"].numpy() for i in range(len(b))])
     assert (za != zb).any()  # SR removes or corrupts regions: the variants see different zones
-    assert "zones re-simulated online from shared GT" in (tmp_path / "out" / "results.md").read_text()
+    md = (tmp_path / "out" / "results.md").read_text()
+    assert "zones re-simulated online from shared GT" in md
+    # every row against its own untrained base, which is among the baselines; no selection: last.pt
+    assert "Against the untrained base (aligned-prior" in md and "| aligned-prior |" in md
+    assert "scored with each run's last checkpoint" in md and recs[0]["result"]["checkpoint"] == "last.pt"
+    doc = json.loads((tmp_path / "out" / "results.json").read_text())
+    vb = {r["variant"]: r for r in doc["versus_base"]["rows"]}
+    assert set(vb) == {"Standard", "w/o SR"} and vb["Standard"]["seeds"] == [0, 1]
+    base = json.loads((tmp_path / "out" / "baselines.json").read_text())
+    assert len(base["per_frame"]["aligned-prior"]["rmse"]) == 3
+    assert doc["best_versus_baselines"]["baseline"] in base["rows"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -418,32 +430,14 @@ def test_paired_differences_separate_a_constant_offset_only() -> None:
     assert rows["Worse"]["mean"] == pytest.approx(0.02) and rows["Worse"]["excludes_zero"]
     assert rows["Worse"]["lo"] == pytest.approx(0.02) and rows["Worse"]["frames"] == 40
     assert rows["Same"]["lo"] < 0 < rows["Same"]["hi"] and not rows["Same"]["excludes_zero"]
+    assert rows["Worse"]["separates"] and not rows["Same"]["separates"]  # Holm over the two rows
+    assert rows["Same"]["p_holm"] == pytest.approx(min(1.0, 2 * rows["Same"]["p"])) or \
+        rows["Same"]["p_holm"] == pytest.approx(max(rows["Same"]["p"], 2 * rows["Worse"]["p"]))
     again = paired_differences(per, ["Standard", "Worse", "Same"], "Standard")
     assert [r for r in again if r["metric"] == "rmse"] == list(rows.values())  # seeded: same interval
     per["Same"][1]["rmse"] = per["Same"][1]["rmse"][:10]
     with pytest.raises(ValueError, match="share one test set"):
         paired_differences(per, ["Standard", "Same"], "Standard")
-
-
-def test_paired_bootstrap_matches_a_plain_resampling_loop() -> None:
-    import numpy as np
-
-    from dtofsim.ablation.report import paired_bootstrap
-
-    d = np.random.default_rng(1).normal(0.01, 0.05, (3, 25))
-    lo, hi = paired_bootstrap(d, np.random.default_rng(7), samples=600)
-    rng = np.random.default_rng(7)  # the same draws, one sample at a time
-    means = []
-    for start in range(0, 600, 512):
-        b = min(512, 600 - start)
-        ws = rng.multinomial(3, np.full(3, 1 / 3), size=b)
-        wf = rng.multinomial(25, np.full(25, 1 / 25), size=b)
-        for k in range(b):
-            pick = d[np.repeat(np.arange(3), ws[k])][:, np.repeat(np.arange(25), wf[k])]
-            means.append(pick.mean())
-    np.testing.assert_allclose((lo, hi), np.quantile(means, [0.025, 0.975]), rtol=1e-12)
-    with pytest.raises(ValueError, match="finite"):
-        paired_bootstrap(np.array([[np.nan]]), np.random.default_rng(0))
 
 
 def test_report_marks_rows_whose_interval_excludes_zero(tmp_path: Path) -> None:
@@ -461,7 +455,7 @@ def test_report_marks_rows_whose_interval_excludes_zero(tmp_path: Path) -> None:
     md = files["md"].read_text()
     assert "| w/o SR † | " in md and "| Standard † |" not in md
     assert "+0.0500 [+0.0500, +0.0500]*" in md
-    assert "RMSE separates from Standard: w/o SR." in md
+    assert "RMSE separates from Standard (Holm): w/o SR." in md
     assert files["png"].read_bytes()[:4] == b"\x89PNG"
 
 

@@ -69,7 +69,10 @@ def test_no_warning_when_a_model_beats_the_baselines(tmp_path: Path) -> None:
     close(fig)
     md = files["md"].read_text()
     assert "loses to a non-learned baseline" not in md and not any("loses" in w for w in warnings)
-    assert "At least one trained model beats every dense non-learned baseline on RMSE." in md
+    cfg = load_config(ROOT / "ablations" / "quick.toml")
+    best = 0.40 + 0.01 * np.mean(cfg.seeds)  # Standard, mean over its seeds
+    assert (f"The best trained row (Standard, RMSE {best:.3f} m) beats every dense non-learned baseline; the best "
+            f"of them, prior-affine (0.471 m), by {100 * (1 - best / 0.471):.1f} %.") in md
 
 
 def test_results_png_draws_the_baselines(tmp_path: Path) -> None:

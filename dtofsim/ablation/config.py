@@ -9,10 +9,10 @@ Sections (every key is checked; an unknown key is an error naming the file and t
     [ablation]  name, sensor (profile name or TOML path), description, datasets_file
     [train]     source (procedural | synthetic | scene:PATH | dataset name), frames, val_frames,
                 resolution ("WxH" or [W, H]), seed, shard_size, spp,
-                simulate = "stored" (one shard set per variant, zones simulated at generation) |
-                           "online" (one ground-truth shard set shared by all variants; each
-                           variant re-simulates its zones from the stored GT when an item is
-                           read: ~1/8 the disk for the paper's 8 variants, costs CPU per item)
+                simulate = "online" (default: one ground-truth shard set, rendered once and shared
+                           by all variants; each variant re-simulates its zones from the stored GT
+                           when an item is read, with fresh zone draws every epoch) |
+                           "stored" (one shard set per variant, zones simulated once at generation)
     [test]      kind = "generated" | "dataset"
                 generated: source, frames, resolution (default: train.resolution), seed, preset,
                            components, shard_size, spp, physics = "gt" | "transient",
@@ -22,7 +22,9 @@ Sections (every key is checked; an unknown key is an error naming the file and t
                 dataset:   dataset (a datasets.toml name), measurements = "simulate" | "recorded",
                            frames (optional cap), resolution, seed, preset, components, sensor
     [model]     config (tiny | small | large), prior (none | synthetic | shard)
-    [budget]    steps, batch_size, lr, val_every, ckpt_every, eval_batch_size
+    [budget]    steps, batch_size, lr, val_every, ckpt_every, eval_batch_size, augment (flip / crop /
+                colour jitter, default true), select = "best" (lowest validation RMSE) | "last" (no
+                model selection: the final weights)
     [run]       workers (runs at once), threads (torch threads per run), loader_workers
                 (DataLoader processes per run), device, shard_cache, baselines
     seeds       list of training seeds (weights and sample order)
@@ -129,7 +131,9 @@ class AblationConfig:
     eval_batch_size: int
     seeds: tuple[int, ...]
     variants: tuple[Variant, ...]
-    train_simulate: str = "stored"
+    train_simulate: str = "online"
+    augment: bool = True
+    select: str = "best"
     workers: int = 1
     threads: int = 1
     loader_workers: int = 0
@@ -281,7 +285,7 @@ def parse_config(data: dict[str, Any], path: str | Path = "<config>") -> Ablatio
     train_seed = tr.integer("seed", 0)
     train_shard = tr.integer("shard_size", 32, minimum=1)
     train_spp = tr.integer("spp", None, minimum=1)
-    train_sim = tr.choice("simulate", ("stored", "online"), "stored")
+    train_sim = tr.choice("simulate", ("online", "stored"), "online")
     tr.finish()
 
     test = _test(path, data["test"], sensor)
@@ -308,9 +312,14 @@ def parse_config(data: dict[str, Any], path: str | Path = "<config>") -> Ablatio
     val_every = bd.integer("val_every", 0)
     ckpt_every = bd.integer("ckpt_every", 0)
     eval_batch = bd.integer("eval_batch_size", 4, minimum=1)
+    augment = bd.get("augment", (bool,), True)
+    select = bd.choice("select", ("best", "last"), "best")
     bd.finish()
     if val_frames == 0 and val_every:
         raise ConfigError(f"{path}: budget.val_every = {val_every} but train.val_frames = 0 (nothing to validate on)")
+    if select == "best" and val_frames == 0:
+        raise ConfigError(f"{path}: budget.select = 'best' needs a validation split (train.val_frames > 0); "
+                          "use select = 'last'")
 
     rn = _Section(path, "run", data.get("run", {}))
     workers = rn.integer("workers", 1, minimum=1)
@@ -336,6 +345,7 @@ def parse_config(data: dict[str, Any], path: str | Path = "<config>") -> Ablatio
         train_seed=train_seed, train_shard_size=train_shard, train_spp=train_spp, test=test, model=model,
         prior=prior, steps=steps, batch_size=batch_size, lr=float(lr), val_every=val_every, ckpt_every=ckpt_every,
         eval_batch_size=eval_batch, seeds=tuple(seeds), variants=variants, train_simulate=train_sim,
+        augment=augment, select=select,
         workers=workers, threads=threads, loader_workers=loader_workers,
         device=device, shard_cache=shard_cache, baselines=baselines, raw=data,
     )

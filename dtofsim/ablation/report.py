@@ -3,9 +3,15 @@ paper's layout, mean ± std over seeds) and results.png (bar plot).
 
 Which rows differ from the reference (the first variant, "Standard") is judged on *paired*
 differences: for every seed s and test frame f, d[s, f] = metric(row) − metric(reference), both
-trained with seed s and scored on frame f. The mean of d has a 95 % percentile bootstrap interval
-that resamples seeds and frames with replacement (`paired_bootstrap`: seeded, vectorised); a row
-whose RMSE interval excludes 0 is marked † in results.md and filled red in the plot.
+trained with seed s and scored on frame f. The mean of d gets the 95 % interval of the crossed
+seed × frame random-effects model (`dtofsim.ablation.stats.crossed_interval`, whose coverage a
+test checks by simulation), and a p-value; the RMSE p-values of all rows are Holm-adjusted, and a
+row whose adjusted p < 0.05 is marked † in results.md and filled red in the plot (it
+"separates").
+
+Every row is also compared with the model's own untrained base, the `aligned-prior` baseline
+(`versus_base`: d[s, f] = RMSE(row, s, f) − RMSE(base, f), the same interval, Holm across rows),
+and the best trained row with the best non-learned baseline, the base included.
 
 The header states the training simulations and the test simulation side by side, and warns
 loudly when a variant trains on the test simulation itself or on another sensor profile: both
@@ -25,17 +31,21 @@ import numpy as np
 
 from ..atomic import atomic_output, atomic_write_text
 from .config import AblationConfig
+from .stats import crossed_interval, holm
 
-__all__ = ["PAIRED_KEYS", "PAPER_ZJU_L5", "TABLE_COLUMNS", "header_lines", "losing_to_baselines", "paired_bootstrap",
-           "paired_differences", "summarise", "write_report"]
+__all__ = ["BASE_ROW", "MIN_SEEDS", "PAIRED_KEYS", "PAPER_ZJU_L5", "TABLE_COLUMNS", "best_versus_baselines",
+           "header_lines", "losing_to_baselines", "paired_differences", "summarise", "versus_base", "write_report"]
 
 METRIC_KEYS = ("d1", "d2", "d3", "rel", "rmse", "log10", "silog", "ewmae")
 TABLE_COLUMNS = (("d1", "δ1 ↑"), ("d2", "δ2 ↑"), ("rel", "Rel ↓"), ("rmse", "RMSE ↓"), ("log10", "log10 ↓"),
                  ("ewmae", "EWMAE ↓"))
 HIGHER_BETTER = {"d1", "d2", "d3"}
 PAIRED_KEYS = (("rmse", "Δ RMSE (m)"), ("d1", "Δ δ1"), ("rel", "Δ Rel"), ("ewmae", "Δ EWMAE"))
-BOOTSTRAP_SAMPLES = 4000
-BOOTSTRAP_SEED = 0
+ALPHA = 0.05
+MIN_SEEDS = 4
+"""Below this many seeds the intervals undercover when seeds differ (docs/METRICS.md §6): said in the report."""
+BASE_ROW = "aligned-prior"
+"""The baseline that is the model's own untrained base (dtofsim.model.evaluate)."""
 
 PAPER_ZJU_L5: dict[str, dict[str, float]] = {
     "Standard": {"d1": 0.933, "d2": 0.972, "rel": 0.075, "rmse": 0.350, "log10": 0.034},
@@ -69,39 +79,33 @@ def summarise(runs: list[dict[str, Any]], variants: list[str]) -> dict[str, dict
     return out
 
 
-def paired_bootstrap(diff: np.ndarray, rng: np.random.Generator, samples: int = BOOTSTRAP_SAMPLES,
-                     level: float = 0.95) -> tuple[float, float]:
-    """Percentile interval of mean(diff) for a (seeds, frames) array of paired differences.
-
-    Each bootstrap sample redraws the seeds and, independently, the frames with replacement (as
-    multinomial counts); its mean is (w_s · D · w_f) / (S·F), computed for all samples at once
-    in chunks of 512 (memory ∝ chunk · frames)."""
-    d = np.asarray(diff, np.float64)
-    if d.ndim != 2 or d.size == 0 or not np.isfinite(d).all():
-        raise ValueError(f"paired_bootstrap: expected a finite (seeds, frames) array, got shape {d.shape}")
-    n_s, n_f = d.shape
-    means = np.empty(samples)
-    for start in range(0, samples, 512):
-        b = min(512, samples - start)
-        ws = rng.multinomial(n_s, np.full(n_s, 1.0 / n_s), size=b).astype(np.float64)
-        wf = rng.multinomial(n_f, np.full(n_f, 1.0 / n_f), size=b).astype(np.float64)
-        means[start:start + b] = ((ws @ d) * wf).sum(axis=1) / (n_s * n_f)
-    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
-    return float(lo), float(hi)
+def _interval_rows(d: np.ndarray) -> dict[str, Any]:
+    iv = crossed_interval(d)
+    return {"mean": iv.mean, "lo": iv.lo, "hi": iv.hi, "p": iv.p, "df": iv.df, "frames": iv.frames,
+            "excludes_zero": bool(iv.lo is not None and (iv.lo > 0 or iv.hi < 0))}
 
 
-def paired_differences(per_frame: dict[str, dict[int, dict[str, Any]]], variants: list[str], reference: str, *,
-                       samples: int = BOOTSTRAP_SAMPLES, seed: int = BOOTSTRAP_SEED) -> list[dict[str, Any]]:
-    """Every variant's metrics minus the reference's, paired by seed and test frame, with the 95 %
-    bootstrap interval of the mean (`paired_bootstrap`); frames where either value is missing are
-    left out. The generator of (variant i, metric j) is SeedSequence([seed, i, j])."""
+def _holm_rmse(rows: list[dict[str, Any]]) -> None:
+    """Add "p_holm" (Holm over the RMSE rows) and "separates" (p_holm < ALPHA) in place."""
+    rm = [r for r in rows if r["metric"] == "rmse"]
+    for r, adj in zip(rm, holm([r["p"] for r in rm]), strict=True):
+        r["p_holm"] = adj
+        r["separates"] = bool(adj is not None and adj < ALPHA)
+
+
+def paired_differences(per_frame: dict[str, dict[int, dict[str, Any]]], variants: list[str],
+                       reference: str) -> list[dict[str, Any]]:
+    """Every variant's metrics minus the reference's, paired by seed and test frame: mean, 95 %
+    interval and p-value of the crossed seed × frame model (`crossed_interval`); on RMSE also the
+    Holm-adjusted p over the rows ("p_holm") and whether it separates. Frames where either value
+    is missing are left out."""
     ref = per_frame.get(reference, {})
     out: list[dict[str, Any]] = []
-    for i, name in enumerate(variants):
+    for name in variants:
         if name == reference or name not in per_frame:
             continue
         seeds = sorted(set(per_frame[name]) & set(ref))
-        for j, (key, _) in enumerate(PAIRED_KEYS):
+        for key, _ in PAIRED_KEYS:
             rows = []
             for s in seeds:
                 a = np.asarray(per_frame[name][s].get(key, []), dtype=np.float64)
@@ -116,15 +120,80 @@ def paired_differences(per_frame: dict[str, dict[int, dict[str, Any]]], variants
             d = d[:, np.isfinite(d).all(axis=0)]
             if d.shape[1] == 0:
                 continue
-            rng = np.random.default_rng(np.random.SeedSequence([seed, i, j]))
-            lo, hi = paired_bootstrap(d, rng, samples)
-            out.append({"variant": name, "metric": key, "mean": float(d.mean()), "lo": lo, "hi": hi,
-                        "seeds": seeds, "frames": int(d.shape[1]), "excludes_zero": bool(lo > 0 or hi < 0)})
+            out.append({"variant": name, "metric": key, "seeds": seeds, **_interval_rows(d)})
+    _holm_rmse(out)
     return out
 
 
+def versus_base(per_frame: dict[str, dict[int, dict[str, Any]]], variants: list[str],
+                base_per_frame: dict[str, list[Any]] | None, key: str = "rmse") -> list[dict[str, Any]]:
+    """Each variant against the untrained base (the `aligned-prior` baseline, the same on every
+    seed): d[s, f] = metric(row, s, f) − metric(base, f), its interval, Holm over the rows, and the
+    relative change mean(d) / mean(base) (the issue's "beats its base by ≥ 10 %" is −0.10)."""
+    if not base_per_frame or key not in base_per_frame:
+        return []
+    base = np.asarray([np.nan if v is None else v for v in base_per_frame[key]], np.float64)
+    out: list[dict[str, Any]] = []
+    for name in variants:
+        seeds = sorted(per_frame.get(name, {}))
+        if not seeds:
+            continue
+        rows = []
+        for s in seeds:
+            a = np.asarray([np.nan if v is None else v for v in per_frame[name][s].get(key, [])], np.float64)
+            if a.shape != base.shape:
+                raise ValueError(f"versus the base: {name!r} seed {s} scored {a.size} test frames, the base "
+                                 f"{base.size}; they must share one test set")
+            rows.append(a - base)
+        d = np.stack(rows)
+        ok = np.isfinite(d).all(axis=0)
+        d = d[:, ok]
+        if d.shape[1] == 0:
+            continue
+        ref = float(base[ok].mean())
+        row = {"variant": name, "metric": key, "seeds": seeds, **_interval_rows(d), "base_mean": ref,
+               "relative": float(d.mean() / ref) if ref else None,
+               "relative_lo": None, "relative_hi": None}
+        iv = crossed_interval(d)
+        if iv.lo is not None and ref:
+            row["relative_lo"], row["relative_hi"] = iv.lo / ref, iv.hi / ref
+        out.append(row)
+    _holm_rmse(out)
+    return out
+
+
+def best_versus_baselines(summary: dict[str, dict[str, Any]], baselines: dict[str, Any],
+                          key: str = "rmse") -> dict[str, Any] | None:
+    """The best trained row (mean over seeds) against the best dense non-learned baseline on
+    `key`, the untrained base included: {"variant", "value", "baseline", "baseline_value",
+    "relative"} (relative < 0: the model is better), None without both."""
+    sign = -1.0 if key in HIGHER_BETTER else 1.0
+    means = {n: row[key]["mean"] for n, row in summary.items() if row[key]["mean"] is not None}
+    dense = {n: float(m[key]) for n, m in baselines.items()
+             if n != "raw" and m.get(key) is not None and np.isfinite(m[key])}
+    if not means or not dense:
+        return None
+    best = min(means, key=lambda n: sign * means[n])
+    bb = min(dense, key=lambda n: sign * dense[n])
+    return {"variant": best, "value": float(means[best]), "baseline": bb, "baseline_value": dense[bb],
+            "relative": float(means[best] / dense[bb] - 1.0) if dense[bb] else None, "metric": key}
+
+
 def _marked(paired: list[dict[str, Any]], key: str = "rmse") -> set[str]:
-    return {p["variant"] for p in paired if p["metric"] == key and p["excludes_zero"]}
+    """The rows that separate on RMSE (Holm-adjusted p < ALPHA)."""
+    return {p["variant"] for p in paired if p["metric"] == key and p.get("separates")}
+
+
+def _selection(cfg: AblationConfig) -> str:
+    if cfg.select == "last":
+        return "scored with each run's last checkpoint (no model selection)"
+    return "checkpoint chosen on each variant's own validation split"
+
+
+def _iv(p: dict[str, Any], digits: int = 4) -> str:
+    if p["lo"] is None:
+        return f"{p['mean']:+.{digits}f} (no interval)"
+    return f"{p['mean']:+.{digits}f} [{p['lo']:+.{digits}f}, {p['hi']:+.{digits}f}]"
 
 
 def _hw(res: tuple[int, int] | None) -> str:
@@ -143,7 +212,7 @@ def header_lines(cfg: AblationConfig) -> tuple[list[str], list[str]]:
     test = f"test: {t.sim_label()}{seed} on {t.source} {_hw(t.resolution)}, {test_frames}, sensor {t.sensor}"
     header = [f"{train}", f"{test}",
               f"model: {cfg.model} (prior {cfg.prior}), {cfg.steps} steps × batch {cfg.batch_size}, max lr {cfg.lr:g}; "
-              f"seeds {list(cfg.seeds)}; checkpoint chosen on each variant's own validation split"]
+              f"seeds {list(cfg.seeds)}; " + _selection(cfg)]
     warnings: list[str] = []
     for v in cfg.variants:
         if not t.recorded and t.physics == "gt" and v.preset == t.preset \
@@ -163,6 +232,9 @@ def header_lines(cfg: AblationConfig) -> tuple[list[str], list[str]]:
         warnings.append(f"WARNING: image sizes differ: training {_hw(cfg.train_resolution)}, test {_hw(t.resolution)}")
     if len(cfg.seeds) < 2:
         warnings.append("note: a single seed: no spread, so no separation claim can be made")
+    elif len(cfg.seeds) < MIN_SEEDS:
+        warnings.append(f"note: {len(cfg.seeds)} seeds: with fewer than {MIN_SEEDS} the intervals cover a true "
+                        "difference less often than 95 % when seeds differ (docs/METRICS.md §6)")
     return header, warnings
 
 
@@ -229,7 +301,7 @@ def _losing_line(losing: list[dict[str, Any]]) -> str:
 
 def markdown(cfg: AblationConfig, summary: dict[str, dict[str, Any]], baselines: dict[str, Any],
              header: list[str], warnings: list[str], timing: dict[str, Any],
-             paired: list[dict[str, Any]] | None = None) -> str:
+             paired: list[dict[str, Any]] | None = None, vs_base: list[dict[str, Any]] | None = None) -> str:
     lines = [f"# Ablation: {cfg.name}", ""]
     if cfg.description:
         lines += [cfg.description, ""]
@@ -246,28 +318,31 @@ def markdown(cfg: AblationConfig, summary: dict[str, dict[str, Any]], baselines:
         cells = " | ".join(_cell(row[k]) for k, _ in TABLE_COLUMNS)
         lines.append(f"| {v.name}{' †' if v.name in marked else ''} | {v.sim_label()} | {cells} |")
     n = max((summary[v.name]["d1"]["n"] for v in cfg.variants), default=0)
+    scored = "last checkpoint" if cfg.select == "last" else "best-validation checkpoint"
     lines += ["", f"Mean ± sample std over {n} seed(s); metrics per image, then averaged over the test images "
-              "(docs/METRICS.md §1). Test set scored with each run's best-validation checkpoint."]
+              f"(docs/METRICS.md §1). Test set scored with each run's {scored}."]
     ref = cfg.variants[0].name
     if paired:
         by = {(p["variant"], p["metric"]): p for p in paired}
         n_f = max(p["frames"] for p in paired)
         n_s = max(len(p["seeds"]) for p in paired)
         lines += ["", f"Paired differences from {ref!r}: each row's metric minus {ref}'s on the same test frame "
-                  f"with the same training seed ({n_s} seed(s) × {n_f} frames), mean and 95 % bootstrap interval "
-                  f"(seeds and frames resampled, {BOOTSTRAP_SAMPLES} draws, seed {BOOTSTRAP_SEED}). "
-                  "* = the interval excludes 0; † in the table above = the RMSE interval excludes 0.", "",
-                  "| Variant | " + " | ".join(label for _, label in PAIRED_KEYS) + " |",
-                  "|---|" + "---|" * len(PAIRED_KEYS)]
+                  f"with the same training seed ({n_s} seed(s) × {n_f} frames), mean and 95 % interval of the "
+                  "crossed seed × frame random-effects model (docs/METRICS.md §6). * = the interval excludes 0; "
+                  f"p (Holm) = the RMSE p-value adjusted over the {len(cfg.variants) - 1} rows; † in the table above = "
+                  f"RMSE separates (Holm-adjusted p < {ALPHA:g}).", "",
+                  "| Variant | " + " | ".join(label for _, label in PAIRED_KEYS) + " | p (Holm) |",
+                  "|---|" + "---|" * (len(PAIRED_KEYS) + 1)]
         for v in cfg.variants[1:]:
             pcells: list[str] = []
             for key, _ in PAIRED_KEYS:
                 p = by.get((v.name, key))
-                pcells.append("–" if p is None else f"{p['mean']:+.4f} [{p['lo']:+.4f}, {p['hi']:+.4f}]"
-                              + ("*" if p["excludes_zero"] else ""))
+                pcells.append("–" if p is None else _iv(p) + ("*" if p["excludes_zero"] else ""))
+            pr = by.get((v.name, "rmse"))
+            pcells.append("–" if pr is None or pr.get("p_holm") is None else f"{pr['p_holm']:.3g}")
             lines.append(f"| {v.name} | " + " | ".join(pcells) + " |")
         sep = sorted(_marked(paired), key=[v.name for v in cfg.variants].index)
-        lines += ["", "RMSE separates from " + ref + ": " + (", ".join(sep) if sep else "no row") + "."]
+        lines += ["", "RMSE separates from " + ref + " (Holm): " + (", ".join(sep) if sep else "no row") + "."]
     else:
         lines += ["", f"No paired differences from {ref!r} (no per-frame test metrics of it and another row)."]
     if baselines:
@@ -277,10 +352,26 @@ def markdown(cfg: AblationConfig, summary: dict[str, dict[str, Any]], baselines:
             cells = " | ".join("–" if m.get(k) is None else f"{m[k]:.3f}" for k, _ in TABLE_COLUMNS)
             lines.append(f"| {name} | {cells} |")
         losing = losing_to_baselines(summary, baselines)
-        if not losing:
-            lines += ["", "At least one trained model beats every dense non-learned baseline on RMSE."]
-        elif _losing_line(losing) not in warnings:  # write_report puts it among the warnings at the top
+        best = best_versus_baselines(summary, baselines)
+        if best is not None and not losing:
+            lines += ["", f"The best trained row ({best['variant']}, RMSE {best['value']:.3f} m) beats every dense "
+                      f"non-learned baseline; the best of them, {best['baseline']} ({best['baseline_value']:.3f} m), "
+                      f"by {-100 * best['relative']:.1f} %."]
+        elif losing and _losing_line(losing) not in warnings:  # write_report puts it among the warnings at the top
             lines += ["", f"**{_losing_line(losing)}.**"]
+    if vs_base:
+        n_s = max(len(p["seeds"]) for p in vs_base)
+        lines += ["", f"Against the untrained base ({BASE_ROW}: the model's own parameter-free core, what an "
+                  "untrained residual model returns): each row's RMSE minus the base's on the same test frame "
+                  f"({n_s} seed(s)), 95 % interval (crossed model), relative change of the mean RMSE, Holm over "
+                  "the rows. Negative = training helped.", "",
+                  "| Variant | Δ RMSE (m) | relative | p (Holm) |", "|---|---|---|---|"]
+        for p in vs_base:
+            rel = "–" if p["relative"] is None else f"{100 * p['relative']:+.1f} %"
+            if p["relative_lo"] is not None:
+                rel += f" [{100 * p['relative_lo']:+.1f}, {100 * p['relative_hi']:+.1f}]"
+            ph = "–" if p.get("p_holm") is None else f"{p['p_holm']:.3g}"
+            lines.append(f"| {p['variant']}{' †' if p.get('separates') else ''} | {_iv(p)} | {rel} | {ph} |")
     paper = [v.name for v in cfg.variants if v.name in PAPER_ZJU_L5]
     if paper:
         lines += ["", "For comparison only, the paper's table (DEPTHOR++ ablation, real ZJU-L5 test set, "
@@ -311,11 +402,13 @@ def _csv(cfg: AblationConfig, runs: list[dict[str, Any]]) -> str:
 
 
 def plot(cfg: AblationConfig, summary: dict[str, dict[str, Any]], path: Path, title: str,
-         paired: list[dict[str, Any]] | None = None, baselines: dict[str, Any] | None = None) -> None:
+         paired: list[dict[str, Any]] | None = None, baselines: dict[str, Any] | None = None,
+         vs_base: list[dict[str, Any]] | None = None) -> None:
     """Bars (mean, error bar = std over seeds) for δ1, Rel, RMSE and EWMAE, one bar per variant,
-    and the paired Δ RMSE against the reference with its 95 % bootstrap interval; rows whose
-    interval excludes 0 are red (and starred) in both RMSE panels. The dense non-learned
-    `baselines` (nearest, linear, prior-affine) are dashed lines on the metric panels."""
+    the paired Δ RMSE against the reference with its 95 % interval, and (with `vs_base`) each row's
+    relative RMSE change against the untrained base with its interval; rows that separate (Holm)
+    are red (and starred). The dense non-learned `baselines` (nearest, linear, the prior fits, the
+    base) are dashed lines on the metric panels."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -325,7 +418,8 @@ def plot(cfg: AblationConfig, summary: dict[str, dict[str, Any]], path: Path, ti
     names = [v.name for v in cfg.variants]
     marked = _marked(paired or [])
     dense = {b: m for b, m in (baselines or {}).items() if b != "raw"}  # raw is scored at the points only
-    fig, axes = plt.subplots(1, len(keys) + 1, figsize=(3.2 * (len(keys) + 1) + 1, 3.6), constrained_layout=True)
+    panels = len(keys) + 1 + (1 if vs_base else 0)
+    fig, axes = plt.subplots(1, panels, figsize=(3.2 * panels + 1, 3.6), constrained_layout=True)
     x = np.arange(len(names))
     for ax, (k, label) in zip(axes, keys, strict=False):
         means = [summary[n][k]["mean"] if summary[n][k]["mean"] is not None else math.nan for n in names]
@@ -348,20 +442,27 @@ def plot(cfg: AblationConfig, summary: dict[str, dict[str, Any]], path: Path, ti
         if finite and k in HIGHER_BETTER:
             lo = min(finite) - 2 * max(stds + [0.0])
             ax.set_ylim(max(0.0, lo - 0.05), min(1.0, max(finite) + 0.05))
-    ax = axes[-1]  # paired Δ RMSE vs the reference, 95 % bootstrap interval
-    by = {p["variant"]: p for p in (paired or []) if p["metric"] == "rmse"}
-    for i, n in enumerate(names[1:], start=1):
-        p = by.get(n)
-        if p is None:
-            continue
-        colour = "tab:red" if p["excludes_zero"] else "tab:gray"
-        ax.bar(i, p["mean"], color=colour, alpha=0.7)
-        ax.errorbar(i, p["mean"], yerr=[[p["mean"] - p["lo"]], [p["hi"] - p["mean"]]], color="black", capsize=3)
-        if p["excludes_zero"]:
-            ax.annotate("*", (i, p["hi"]), ha="center", va="bottom", fontsize=12)
-    ax.axhline(0.0, color="black", linewidth=0.8)
-    ax.set_xticks(x, names, rotation=60, ha="right", fontsize=8)
-    ax.set_title(f"Δ RMSE vs {names[0]} (m), 95 % CI", fontsize=10)
+    def diff_panel(ax: Any, rows: dict[str, dict[str, Any]], scale: float, title: str,
+                   mean: str = "mean", lo: str = "lo", hi: str = "hi") -> None:
+        for i, n in enumerate(names):
+            p = rows.get(n)
+            if p is None or p[mean] is None:
+                continue
+            m = scale * p[mean]
+            ax.bar(i, m, color="tab:red" if p.get("separates") else "tab:gray", alpha=0.7)
+            if p[lo] is not None:
+                ax.errorbar(i, m, yerr=[[m - scale * p[lo]], [scale * p[hi] - m]], color="black", capsize=3)
+                if p.get("separates"):
+                    ax.annotate("*", (i, scale * p[hi]), ha="center", va="bottom", fontsize=12)
+        ax.axhline(0.0, color="black", linewidth=0.8)
+        ax.set_xticks(x, names, rotation=60, ha="right", fontsize=8)
+        ax.set_title(title, fontsize=10)
+
+    diff_panel(axes[len(keys)], {p["variant"]: p for p in (paired or []) if p["metric"] == "rmse"}, 1.0,
+               f"Δ RMSE vs {names[0]} (m), 95 % CI")
+    if vs_base:
+        diff_panel(axes[-1], {p["variant"]: p for p in vs_base}, 100.0, f"RMSE vs {BASE_ROW} (%), 95 % CI",
+                   "relative", "relative_lo", "relative_hi")
     fig.suptitle(title, fontsize=9)
     try:
         with atomic_output(path, suffix=".png") as tmp:
@@ -372,13 +473,17 @@ def plot(cfg: AblationConfig, summary: dict[str, dict[str, Any]], path: Path, ti
 
 def write_report(cfg: AblationConfig, out: Path, runs: list[dict[str, Any]], baselines: dict[str, Any], *,
                  test_rec: dict[str, Any], timing: dict[str, Any],
-                 per_frame: dict[str, dict[int, dict[str, Any]]] | None = None) -> tuple[dict[str, Path], list[str]]:
+                 per_frame: dict[str, dict[int, dict[str, Any]]] | None = None,
+                 baseline_per_frame: dict[str, dict[str, list[Any]]] | None = None) -> tuple[dict[str, Path], list[str]]:
     """Write results.{csv,json,md,png} into `out`; returns (paths, warning lines).
 
-    per_frame: {variant: {seed: {metric: [value per test frame]}}} for the paired differences."""
+    per_frame: {variant: {seed: {metric: [value per test frame]}}} for the paired differences;
+    baseline_per_frame: {baseline: {metric: [value per test frame]}} (the comparison with the
+    untrained base, `versus_base`)."""
     names = [v.name for v in cfg.variants]
     summary = summarise(runs, names)
     paired = paired_differences(per_frame or {}, names, names[0])
+    vs_base = versus_base(per_frame or {}, names, (baseline_per_frame or {}).get(BASE_ROW))
     header, warnings = header_lines(cfg)
     losing = losing_to_baselines(summary, baselines)
     if losing:
@@ -392,11 +497,13 @@ def write_report(cfg: AblationConfig, out: Path, runs: list[dict[str, Any]], bas
         "test": {"simulation": cfg.test.sim_label(), "source": cfg.test.source, "seed": cfg.test.seed,
                  "job_id": test_rec["job_id"]},
         "summary": summary, "separation_rmse": separation(summary, names[0], "rmse"), "runs": runs,
-        "paired": {"reference": names[0], "level": 0.95, "bootstrap_samples": BOOTSTRAP_SAMPLES,
-                   "bootstrap_seed": BOOTSTRAP_SEED, "rows": paired},
+        "paired": {"reference": names[0], "level": 0.95, "method": "crossed seed x frame random effects, "
+                   "Satterthwaite t; Holm over the rows on RMSE (docs/METRICS.md §6)", "alpha": ALPHA, "rows": paired},
+        "versus_base": {"base": BASE_ROW, "rows": vs_base},
+        "best_versus_baselines": best_versus_baselines(summary, baselines), "selection": cfg.select,
         "baselines": baselines, "loses_to_baselines": losing, "timing": timing,
     }
     atomic_write_text(files["json"], json.dumps(doc, indent=2) + "\n")
-    atomic_write_text(files["md"], markdown(cfg, summary, baselines, header, warnings, timing, paired))
-    plot(cfg, summary, files["png"], header[1], paired, baselines)
+    atomic_write_text(files["md"], markdown(cfg, summary, baselines, header, warnings, timing, paired, vs_base))
+    plot(cfg, summary, files["png"], header[1], paired, baselines, vs_base)
     return files, warnings

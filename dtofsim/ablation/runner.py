@@ -35,6 +35,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..atomic import atomic_write_text
 from ..shards.manifest import Manifest, job_id
 from .config import AblationConfig, ConfigError, Variant, load_config
@@ -89,6 +91,7 @@ def run_inputs(cfg: AblationConfig, variant: Variant, seed: int, train_id: str, 
         "train_frames": cfg.train_frames, "val_frames": cfg.val_frames, "model": cfg.model, "prior": cfg.prior,
         "steps": cfg.steps, "batch_size": cfg.batch_size, "lr": cfg.lr, "val_every": cfg.val_every,
         "eval_batch_size": cfg.eval_batch_size, "train_simulate": cfg.train_simulate,
+        "augment": cfg.augment, "select": cfg.select,
     }
 
 
@@ -132,14 +135,15 @@ def execute_run(task: RunTask) -> dict[str, Any]:
             val_set = Subset(full, range(n_train, n_train + n_val)) if n_val else None
             tcfg = TrainConfig(model=cfg.model, steps=cfg.steps, batch_size=cfg.batch_size, max_lr=cfg.lr,
                                seed=task.seed, prior=cfg.prior, val_every=cfg.val_every, ckpt_every=cfg.ckpt_every,
-                               num_workers=cfg.loader_workers, device=cfg.device)
+                               num_workers=cfg.loader_workers, device=cfg.device, augment=cfg.augment)
             resume = (run_dir / "last.pt").is_file()
             t0 = time.monotonic()
             trainer = Trainer(tcfg, train_set, val_set, run_dir, resume=resume)
             result: dict[str, Any] = trainer.run() if trainer.step < tcfg.steps else {"step": trainer.step, "val": None}
             train_s = time.monotonic() - t0
-            # best.pt = lowest validation RMSE; absent only if validation never gave a finite RMSE
-            ckpt = "best.pt" if (run_dir / "best.pt").is_file() else "last.pt"
+            # select "best": best.pt = lowest validation RMSE (absent only if validation never gave a
+            # finite RMSE); "last": the final weights, no selection
+            ckpt = "best.pt" if cfg.select == "best" and (run_dir / "best.pt").is_file() else "last.pt"
             model, state = load_model(run_dir / ckpt, cfg.device)
             t1 = time.monotonic()
             test_ds = ShardDataset(task.test_dir)
@@ -155,6 +159,7 @@ def execute_run(task: RunTask) -> dict[str, Any]:
         "checkpoint": ckpt, "checkpoint_step": int(state.get("step", 0)),
         "best_val_rmse": _finite(state.get("best_val_rmse")), "train_s": round(train_s, 1),
         "eval_s": round(eval_s, 1), "resumed_training": resume, "final_step": int(result["step"]),
+        "load_avg": [round(x, 2) for x in os.getloadavg()],
     }
     frames = per_image.get("model", [])
     per_frame = {"test_frames": len(frames),
@@ -344,12 +349,16 @@ def _run_locked(cfg: AblationConfig, out: Path, *, resume: bool, engine: str, wo
     trained = [(t.variant.name, t.seed) for t in tasks]
 
     # --- non-learned baselines on the same test set (context: does the model beat interpolation?)
-    baselines = _baselines(cfg, test_dir, test_id, out, log) if cfg.baselines else {}
+    baselines, baseline_frames = _baselines(cfg, test_dir, test_id, out, log) if cfg.baselines else ({}, {})
     runs = done_runs + new_runs
     order = {(v.name, s): i for i, (v, s) in enumerate((v, s) for v in cfg.variants for s in cfg.seeds)}
     runs.sort(key=lambda r: order[(r["variant"], r["seed"])])
+    loads = [r["load_avg"][0] for r in runs if r.get("load_avg")]
+    timing = {"generation_s": round(gen_s, 1), "total_s": round(time.monotonic() - t_start, 1)}
+    if loads:
+        timing["load_avg_1m_at_run_ends"] = f"{min(loads):.1f}–{max(loads):.1f} (median {float(np.median(loads)):.1f})"
     files, warnings = write_report(cfg, out, runs, baselines, test_rec=test_rec, per_frame=_per_frame(cfg, out),
-                                   timing={"generation_s": round(gen_s, 1), "total_s": round(time.monotonic() - t_start, 1)})
+                                   timing=timing, baseline_per_frame=baseline_frames)
     for w in warnings:
         log(w)
     return AblationResult(out, trained, skipped, runs, files, warnings)
@@ -434,25 +443,33 @@ def _execute(tasks: list[RunTask], engine: str, workers: int, log: Any) -> list[
     return results
 
 
-def _baselines(cfg: AblationConfig, test_dir: Path, test_id: str, out: Path, log: Any) -> dict[str, Any]:
+def _baselines(cfg: AblationConfig, test_dir: Path, test_id: str, out: Path,
+               log: Any) -> tuple[dict[str, Any], dict[str, dict[str, list[Any]]]]:
+    """(rows, per-frame metrics) of the non-learned baselines on the test set, the model's own
+    untrained base (`aligned-prior`, with the ablation model's alignment settings) among them."""
     path = out / "baselines.json"
     if path.is_file():
         old = json.loads(path.read_text())
-        if old.get("test_job") == test_id and old.get("prior") == cfg.prior:
-            return old["rows"]
+        if old.get("test_job") == test_id and old.get("prior") == cfg.prior and old.get("model") == cfg.model \
+                and "per_frame" in old:
+            return old["rows"], old["per_frame"]
     import torch
 
     from ..data import ShardDataset
+    from ..model.configs import get_config
     from ..model.evaluate import evaluate
 
     log("evaluate non-learned baselines on the test set")
     old_threads = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)
+    per_image: dict[str, list[dict[str, float]]] = {}
     try:
         rows = evaluate(None, ShardDataset(test_dir), cfg.prior, baselines=True, seed=cfg.test.seed,
-                        batch_size=cfg.eval_batch_size)
+                        batch_size=cfg.eval_batch_size, per_image=per_image, base_config=get_config(cfg.model))
     finally:
         torch.set_num_threads(old_threads)
     finite = {name: {k: _finite(v) for k, v in m.items()} for name, m in rows.items()}  # JSON: NaN → null
-    atomic_write_text(path, json.dumps({"test_job": test_id, "prior": cfg.prior, "rows": finite}, indent=2) + "\n")
-    return finite
+    frames = {name: {k: [_finite(f.get(k)) for f in fr] for k in (fr[0] if fr else {})} for name, fr in per_image.items()}
+    atomic_write_text(path, json.dumps({"test_job": test_id, "prior": cfg.prior, "model": cfg.model, "rows": finite,
+                                        "per_frame": frames}, indent=2) + "\n")
+    return finite, frames
