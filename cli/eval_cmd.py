@@ -24,7 +24,8 @@ FLAGS = {"detect": "--detect", "prior_mode": "--prior"}
               show_default=True, help="Detector for --detect: robust (docs/DETECTOR.md §6) or depthor++ (the paper's §III-C).")
 @click.option("--prior", type=click.Choice(["none", "shard", "synthetic"]), default="shard", show_default=True,
               help="Where the MDE prior comes from (needed by prior models, --detect and the prior-affine baseline).")
-@click.option("--no-baselines", is_flag=True, help="Skip the raw / nearest / linear / prior-affine rows.")
+@click.option("--no-baselines", is_flag=True,
+              help="Skip the raw / nearest / linear / points-fill / prior-affine / prior-robust / aligned-prior rows.")
 @click.option("--max-items", type=click.IntRange(min=0), default=0, show_default=True, help="Evaluate at most N items (0: all).")
 @click.option("--batch-size", type=click.IntRange(min=1), default=2, show_default=True, help="Samples per forward pass.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the synthetic prior.")
@@ -39,7 +40,7 @@ def eval_(checkpoint, shards, detect, detect_method, prior, no_baselines, max_it
     from dtofsim.model.checkpoint import load_model
     from dtofsim.model.datasets import open_shards
     from dtofsim.model.device import resolve_device
-    from dtofsim.model.evaluate import evaluate, format_table
+    from dtofsim.model.evaluate import evaluate, format_table, versus_baselines_line
 
     try:
         device = resolve_device(device)
@@ -51,6 +52,9 @@ def eval_(checkpoint, shards, detect, detect_method, prior, no_baselines, max_it
     except (ValueError, FileNotFoundError, KeyError, RuntimeError) as exc:
         raise library_error(exc, FLAGS) from exc
     click.echo(format_table(results))
+    line = versus_baselines_line(results)
+    if line:
+        click.echo(line)
     if json_out:
         path = Path(json_out)
         path.parent.mkdir(parents=True, exist_ok=True)

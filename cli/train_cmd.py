@@ -28,10 +28,14 @@ from .options import library_error
 @click.option("--precision", type=click.Choice(["auto", "fp32", "bf16", "fp16"]), default="auto", show_default=True,
               help="Autocast precision (auto: bfloat16 mixed precision on CUDA, float32 on the CPU).")
 @click.option("--channels-last", is_flag=True, help="Run the convolutions in channels-last memory format.")
+@click.option("--stored-zones", is_flag=True,
+              help="Train on the zones stored in the shards; by default they are re-simulated from the stored GT "
+                   "with fresh draws every epoch (shards of recorded real zones always keep theirs).")
+@click.option("--no-augment", is_flag=True, help="No flip / crop / colour-jitter augmentation of the training items.")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Run folder (checkpoints, metrics.jsonl).")
 @click.option("--resume", is_flag=True, help="Continue from RUN/last.pt with the same settings.")
 def train(shards, val, config, steps, batch_size, max_lr, prior, seed, val_every, ckpt_every, val_max_items,
-          workers, device, precision, channels_last, out, resume) -> None:
+          workers, device, precision, channels_last, stored_zones, no_augment, out, resume) -> None:
     """Train the completion model; writes RUN/last.pt, RUN/best.pt (best validation RMSE), RUN/metrics.jsonl."""
     from dtofsim.model.datasets import open_shards
     from dtofsim.model.train import TrainConfig, Trainer
@@ -39,8 +43,9 @@ def train(shards, val, config, steps, batch_size, max_lr, prior, seed, val_every
     try:
         cfg = TrainConfig(model=config, steps=steps, batch_size=batch_size, max_lr=max_lr, seed=seed, prior=prior,
                           val_every=val_every, ckpt_every=ckpt_every, val_max_items=val_max_items,
-                          num_workers=workers, device=device, precision=precision, channels_last=channels_last)
-        train_set = open_shards(shards, "--shards")
+                          num_workers=workers, device=device, precision=precision, channels_last=channels_last,
+                          augment=not no_augment)
+        train_set = open_shards(shards, "--shards", resimulate=not stored_zones)
         val_set = open_shards(val, "--val") if val else None
         trainer = Trainer(cfg, train_set, val_set, out, resume=resume)
         result = trainer.run()

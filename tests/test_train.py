@@ -120,7 +120,7 @@ def test_evaluate_table_and_detect(toy):
 def _patch_shards(monkeypatch, ds):
     import dtofsim.model.datasets as D
 
-    monkeypatch.setattr(D, "open_shards", lambda path, option="--shards": ds)
+    monkeypatch.setattr(D, "open_shards", lambda path, option="--shards", **kw: ds)
 
 
 def test_cli_train_eval_predict(toy, tmp_path, monkeypatch):
@@ -139,7 +139,8 @@ def test_cli_train_eval_predict(toy, tmp_path, monkeypatch):
     r = CliRunner().invoke(eval_, ["--checkpoint", str(run / "best.pt"), "--shards", str(tmp_path),
                                    "--json", str(out_json)])
     assert r.exit_code == 0, r.output
-    assert "linear" in r.output and "RMSE" in r.output
+    assert "linear" in r.output and "RMSE" in r.output and "aligned-prior" in r.output
+    assert "vs the best non-learned baseline, " in r.output
     data = json.loads(out_json.read_text())
     assert set(data["results"]) >= {"model", "raw", "nearest", "linear", "prior-affine"}
 

@@ -43,6 +43,8 @@ class ModelConfig:
             (the first implementation; checkpoints without this key load as "bins").
         align_sigma_spacing: the base's normalised-convolution sigma in point spacings.
         align_iters: Huber re-weightings of the base's affine fit.
+        correction_gain: scale of the residual head's zero-initialised output conv (its
+            log-depth correction); checkpoints without the key load with 0.1, the first value.
     """
 
     name: str = "tiny"
@@ -63,6 +65,7 @@ class ModelConfig:
     head: str = "residual"
     align_sigma_spacing: float = 2.0
     align_iters: int = 3
+    correction_gain: float = 0.1
 
     def __post_init__(self) -> None:
         for name in ("rgb_channels", "rgb_blocks", "depth_channels"):
@@ -79,6 +82,8 @@ class ModelConfig:
         if self.align_sigma_spacing <= 0 or self.align_iters < 0:
             raise ValueError(f"ModelConfig: align_sigma_spacing > 0 and align_iters >= 0 expected, got "
                              f"{self.align_sigma_spacing}, {self.align_iters}")
+        if not self.correction_gain > 0:
+            raise ValueError(f"ModelConfig.correction_gain: must be > 0, got {self.correction_gain}")
         if not 0 < self.min_depth_m < self.max_depth_m:
             raise ValueError(f"ModelConfig: need 0 < min_depth_m < max_depth_m, got {self.min_depth_m}, {self.max_depth_m}")
 
@@ -96,6 +101,7 @@ class ModelConfig:
             raise ValueError(f"ModelConfig: unknown keys {sorted(unknown)}")
         kw: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
         kw.setdefault("head", "bins")
+        kw.setdefault("correction_gain", 0.1)
         return cls(**kw)
 
 

@@ -46,7 +46,7 @@ from .prior import Indexed, batch_prior
 
 __all__ = ["BASELINES", "PRIOR_BASELINES", "aligned_prior", "baselines_for", "best_baseline", "detect_mask_sparse",
            "evaluate", "format_table", "interp_linear", "interp_nearest", "points_fill", "prior_affine",
-           "prior_robust"]
+           "prior_robust", "versus_baselines_line"]
 
 
 def _points(sparse: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -249,6 +249,22 @@ def evaluate(model: CompletionNet | None, dataset: Dataset, prior_mode: str = "s
     if detect and "model+detect" in out:
         out["model+detect"]["points_removed"] = float(removed)
     return out
+
+
+def versus_baselines_line(results: dict[str, dict[str, Any]], key: str = "rmse") -> str | None:
+    """One sentence: the model against the best non-learned baseline (the untrained base included)."""
+    best = best_baseline(results, key)
+    if best is None or "model" not in results or not np.isfinite(results["model"].get(key, np.nan)):
+        return None
+    name, value = best
+    m = float(results["model"][key])
+    rel = 100.0 * (m / value - 1.0) if value else float("nan")
+    base = results.get("aligned-prior")
+    extra = ""
+    if base is not None and name != "aligned-prior" and np.isfinite(base.get(key, np.nan)):
+        extra = f"; its untrained base (aligned-prior) {base[key]:.4f} ({100.0 * (m / base[key] - 1.0):+.1f} %)"
+    return (f"model {key.upper()} {m:.4f} vs the best non-learned baseline, {name}, {value:.4f}: {rel:+.1f} %"
+            + extra)
 
 
 COLUMNS = (("d1", "δ1"), ("d2", "δ2"), ("d3", "δ3"), ("rel", "Rel"), ("rmse", "RMSE"), ("log10", "log10"),

@@ -35,11 +35,6 @@ from .encoders import DepthEncoder, RGBEncoder
 
 __all__ = ["CompletionNet", "prior_channels", "residual_inputs"]
 
-# The residual head's output gain: its zero-initialised conv moves ~lr per weight and step under
-# AdamW, so at the short budgets' lr (1e-3) an ungained correction can swing the depth map by
-# tens of percent within the first warm-up steps; 0.1 keeps those steps near the base.
-CORRECTION_GAIN = 0.1
-
 
 def _minmax(x: torch.Tensor) -> torch.Tensor:
     """Per-image min-max normalisation to [0, 1] of (B,1,H,W)."""
@@ -172,7 +167,9 @@ class CompletionNet(nn.Module):
         f_unet, _ = self.decoder(self.rgb_encoder(rgb), self.depth_encoder(points, dense))
         hh, hw = f_unet.shape[-2:]
         assert self.residual is not None and self.mde_proj is not None
-        corr_half = CORRECTION_GAIN * self.residual(f_unet)
+        # the output gain: the zero-initialised conv moves ~lr per weight and step under AdamW, so a
+        # small gain keeps the first warm-up steps near the base, a larger one learns faster
+        corr_half = cfg.correction_gain * self.residual(f_unet)
         src = mde_features if cfg.mde_feature_channels > 0 else dense
         assert src is not None
         guide = torch.cat([f_unet, self.mde_proj(F.interpolate(src, size=(hh, hw), mode="bilinear",

@@ -45,7 +45,7 @@ from .augment import Augment
 from .checkpoint import load_checkpoint, save_checkpoint
 from .configs import get_config
 from .device import PRECISIONS, autocast, autocast_dtype, resolve_device
-from .loss import range_mask, silog_loss
+from .loss import SILOG_LAMBDA, range_mask, silog_loss
 from .net import CompletionNet
 from .prior import PRIOR_MODES, Indexed, batch_prior
 
@@ -74,6 +74,7 @@ class TrainConfig:
         precision: auto | fp32 | bf16 | fp16 autocast (auto: bf16 on CUDA, fp32 on the CPU).
         channels_last: run the convolutions in channels-last memory format.
         augment: flip / crop / colour-jitter the training items (`dtofsim.model.augment.Augment()`).
+        silog_lambda: the SILog loss's λ (paper 0.85; lower weighs a per-batch log-scale error more).
     """
 
     model: str = "tiny"
@@ -94,6 +95,7 @@ class TrainConfig:
     precision: str = "auto"
     channels_last: bool = False
     augment: bool = True
+    silog_lambda: float = SILOG_LAMBDA
 
     def __post_init__(self) -> None:
         if self.steps < 1:
@@ -104,6 +106,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.prior: {self.prior!r}, choose one of {PRIOR_MODES}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"TrainConfig.precision: {self.precision!r}, choose one of {PRECISIONS}")
+        if not 0.0 <= self.silog_lambda <= 1.0:
+            raise ValueError(f"TrainConfig.silog_lambda: in [0, 1], got {self.silog_lambda}")
         if self.num_workers < 0:
             raise ValueError(f"TrainConfig.num_workers: must be >= 0, got {self.num_workers}")
 
@@ -294,7 +298,7 @@ class Trainer:
             return None
         with autocast(self.device, self.cfg.precision):
             pred = self.model(rgb, sparse, prior)["depth"]
-        loss = silog_loss(pred.float(), gt, mask)
+        loss = silog_loss(pred.float(), gt, mask, lam=self.cfg.silog_lambda)
         self.opt.zero_grad(set_to_none=True)
         self.scaler.scale(loss).backward()
         self.scaler.unscale_(self.opt)
