@@ -3,10 +3,13 @@ implementation measured in the same run; size, FLOPs and latency of `tiny` and `
 
     python bench/train_small.py [--work DIR] [--today-steps 60] [--frames 40] [--sensor vl53l5cx]
 
-"Today" is the model package as it was at commit TODAY_REF (the AdaBins head, CSPN at full
-resolution, the synthetic prior computed in the training loop), extracted with `git show` into a
-temporary package and imported beside the current one - nothing of it is copied into the repo.
-Three parts, all on this machine's CPU with `--threads` torch threads:
+"Today" is the model package as it was at commit TODAY_REF (issue 13's residual head, before
+issue 20: the stored zones of the shards, no augmentation), extracted with `git show` into a
+temporary package and imported beside the current one - nothing of it is copied into the repo
+(the rest of dtofsim is shared: the temporary package's path falls back to the installed one).
+"Now" trains as `dtofsim train` does by default: zones re-simulated from the stored GT with
+fresh draws every epoch (`ShardDataset(resimulate=True)`) and flip / crop / colour-jitter
+augmentation. Three parts, all on this machine's CPU with `--threads` torch threads:
 
 1. throughput: training samples/s of `tiny` and `small` (batch 4, 240x320, prior synthetic),
    today vs now, measured in alternating rounds (so both see the same machine load), after a
@@ -37,19 +40,19 @@ from typing import Any
 
 import torch
 
-TODAY_REF = "a8e4f9b"  # the model package before issue 13 (regrouped layout, first implementation)
-MODEL_FILES = ("__init__", "bins", "blocks", "checkpoint", "configs", "cspn", "datasets", "decoder", "encoders",
-               "evaluate", "loss", "net", "predict", "prior", "train")
+TODAY_REF = "b24d4ac"  # the model package before issue 20 (stored zones, no augmentation)
+MODEL_FILES = ("__init__", "align", "bins", "blocks", "checkpoint", "configs", "cspn", "datasets", "decoder", "device",
+               "encoders", "evaluate", "loss", "net", "predict", "prior", "toydata", "train")
 REPO = Path(__file__).resolve().parent.parent
 
 
 def today_package(tmp: Path) -> Any:
-    """Import dtofsim.model as of TODAY_REF as `_today.model` (its `..metrics`, `..atomic` map to dtofsim's)."""
+    """Import dtofsim.model as of TODAY_REF as `_today.model`; its `..x` imports fall back to dtofsim's files."""
+    import dtofsim
+
     pkg = tmp / "_today"
     (pkg / "model").mkdir(parents=True)
-    (pkg / "__init__.py").write_text("")
-    (pkg / "metrics.py").write_text("from dtofsim.metrics import *  # noqa\nfrom dtofsim.metrics import MAX_DEPTH_M, MIN_DEPTH_M\n")
-    (pkg / "atomic.py").write_text("from dtofsim.atomic import *  # noqa\n")
+    (pkg / "__init__.py").write_text(f"__path__.append({str(Path(dtofsim.__file__).parent)!r})\n")
     for name in MODEL_FILES:
         try:
             text = subprocess.run(["git", "-C", str(REPO), "show", f"{TODAY_REF}:dtofsim/model/{name}.py"],
@@ -76,15 +79,19 @@ def generate(work: Path, sensor: str, frames: dict[str, tuple[int, int]]) -> dic
     return out
 
 
-def throughput(impls: dict[str, tuple[Any, dict[str, Any]]], train_set: Any, model: str, batch: int, rounds: int,
+def throughput(impls: dict[str, tuple[Any, dict[str, Any]]], sets: dict[str, Any], model: str, batch: int, rounds: int,
                steps: int, work: Path) -> dict[str, float]:
-    """samples/s per implementation: median over alternating rounds of `steps` timed steps each."""
+    """samples/s per implementation: median over alternating rounds of `steps` timed steps each,
+    each fed as its `Trainer.run` feeds itself (now: (index, epoch) keys, re-simulation, augmentation)."""
+    import inspect
+
     trainers, iters = {}, {}
     for name, (mod, kw) in impls.items():
         cfg = mod.train.TrainConfig(model=model, steps=10_000, batch_size=batch, max_lr=1e-3, prior="synthetic",
                                     val_every=0, ckpt_every=0, seed=0, **kw)
-        tr = mod.train.Trainer(cfg, train_set, None, work / f"tp-{name}-{model}")
-        sampler = mod.train.EpochSampler(len(tr.train_set), batch, 0, 10_000)
+        tr = mod.train.Trainer(cfg, sets[name], None, work / f"tp-{name}-{model}")
+        epochs = "with_epoch" in inspect.signature(mod.train.EpochSampler).parameters
+        sampler = mod.train.EpochSampler(len(tr.train_set), batch, 0, 10_000, **({"with_epoch": True} if epochs else {}))
         loader = torch.utils.data.DataLoader(tr.train_set, batch_sampler=sampler, num_workers=cfg.num_workers,
                                              persistent_workers=cfg.num_workers > 0)
         it = iter(loader)
@@ -102,13 +109,14 @@ def throughput(impls: dict[str, tuple[Any, dict[str, Any]]], train_set: Any, mod
 
 
 def train_eval(mod: Any, kw: dict[str, Any], dirs: dict[str, Path], steps: int, args: argparse.Namespace,
-               out: Path) -> tuple[float, dict[str, dict[str, float]], float]:
+               out: Path, resimulate: bool) -> tuple[float, dict[str, dict[str, float]], float]:
     from dtofsim.data import ShardDataset
 
     cfg = mod.train.TrainConfig(model="tiny", steps=steps, batch_size=args.batch_size, max_lr=args.lr,
                                 prior="synthetic", val_every=max(steps // 4, 1), ckpt_every=0, seed=0, **kw)
     t = time.perf_counter()
-    run = mod.train.Trainer(cfg, ShardDataset(dirs["train"]), ShardDataset(dirs["val"]), out).run()
+    train = ShardDataset(dirs["train"], resimulate=resimulate)
+    run = mod.train.Trainer(cfg, train, ShardDataset(dirs["val"]), out).run()
     wall = time.perf_counter() - t
     model, _ = mod.checkpoint.load_model(out / "best.pt")
     ekw = {"precision": kw["precision"]} if "precision" in kw else {}
@@ -162,7 +170,7 @@ def main() -> None:
 
     import dtofsim.model as now
     from dtofsim.data import ShardDataset
-    from dtofsim.model.evaluate import format_table
+    from dtofsim.model.evaluate import best_baseline, format_table
 
     tmp = Path(tempfile.mkdtemp(prefix="train_small_today_"))
     today = today_package(tmp)
@@ -174,14 +182,15 @@ def main() -> None:
     if args.precision not in ("auto", "fp32"):
         impls["now fp32"] = (now, {**now_kw, "precision": "fp32"})
     dirs = generate(args.work, args.sensor, {"train": (args.frames, 1), "val": (8, 2), "test": (12, 3)})
-    train_set = ShardDataset(dirs["train"])
+    sets = {"today": ShardDataset(dirs["train"]), "now": ShardDataset(dirs["train"], resimulate=True),
+            "now fp32": ShardDataset(dirs["train"], resimulate=True)}
 
     print(f"\n1. training samples/s at 240x320, batch {args.batch_size}, {args.threads} torch thread(s), "
           f"median of {args.rounds} alternating rounds of {args.round_steps} steps; today = {TODAY_REF} "
           f"(loader in the main process), now = {args.workers} loader worker(s), precision {args.precision}:", flush=True)
     ratios = {}
     for model in ("tiny", "small"):
-        r = throughput(impls, train_set, model, args.batch_size, args.rounds, args.round_steps, args.work)
+        r = throughput(impls, sets, model, args.batch_size, args.rounds, args.round_steps, args.work)
         ratios[model] = r["now"] / r["today"]
         cells = "   ".join(f"{name} {v:.2f}" for name, v in r.items())
         extra = f", now fp32 / today {r['now fp32'] / r['today']:.2f}" if "now fp32" in r else ""
@@ -194,15 +203,16 @@ def main() -> None:
         res = {}
         for name, steps in (("today", args.today_steps), ("now", now_steps)):
             mod, kw = impls[name]
-            wall, rows, best = train_eval(mod, kw, dirs, steps, args, args.work / f"run-{name}")
+            wall, rows, best = train_eval(mod, kw, dirs, steps, args, args.work / f"run-{name}", name != "today")
             res[name] = rows
             print(f"  {name}: {steps} steps in {wall:.0f} s, best val RMSE {best:.4f}", flush=True)
         table = {"model (today)": res["today"]["model"], "model (now)": res["now"]["model"],
                  **{k: v for k, v in res["now"].items() if k != "model"}}
         print(format_table(table))
-        base = min(res["now"][k]["rmse"] for k in ("nearest", "linear", "prior-affine"))
+        name, base = best_baseline(res["now"])
         print(f"RMSE now / today = {res['now']['model']['rmse'] / res['today']['model']['rmse']:.3f}; "
-              f"now / best non-learned baseline = {res['now']['model']['rmse'] / base:.3f}")
+              f"now / best non-learned baseline ({name}, the untrained base included) = "
+              f"{res['now']['model']['rmse'] / base:.3f}")
 
     if not args.skip_size:
         print("\n3. size at 480x640 (MDE excluded), CPU forward latency batch 1:")

@@ -23,8 +23,8 @@ Sections (every key is checked; an unknown key is an error naming the file and t
                            frames (optional cap), resolution, seed, preset, components, sensor
     [model]     config (tiny | small | large), prior (none | synthetic | shard)
     [budget]    steps, batch_size, lr, val_every, ckpt_every, eval_batch_size, augment (flip / crop /
-                colour jitter, default true), select = "best" (lowest validation RMSE) | "last" (no
-                model selection: the final weights)
+                colour jitter, default true), silog_lambda (the loss's λ, paper 0.85), select =
+                "best" (lowest validation RMSE) | "last" (no model selection: the final weights)
     [run]       workers (runs at once), threads (torch threads per run), loader_workers
                 (DataLoader processes per run), device, shard_cache, baselines
     seeds       list of training seeds (weights and sample order)
@@ -134,6 +134,7 @@ class AblationConfig:
     train_simulate: str = "online"
     augment: bool = True
     select: str = "best"
+    silog_lambda: float = 0.85
     workers: int = 1
     threads: int = 1
     loader_workers: int = 0
@@ -313,6 +314,9 @@ def parse_config(data: dict[str, Any], path: str | Path = "<config>") -> Ablatio
     ckpt_every = bd.integer("ckpt_every", 0)
     eval_batch = bd.integer("eval_batch_size", 4, minimum=1)
     augment = bd.get("augment", (bool,), True)
+    silog_lambda = bd.get("silog_lambda", (float, int), 0.85)
+    if not 0.0 <= silog_lambda <= 1.0:
+        raise ConfigError(f"{path}: budget.silog_lambda: expected a number in [0, 1], got {silog_lambda!r}")
     select = bd.choice("select", ("best", "last"), "best")
     bd.finish()
     if val_frames == 0 and val_every:
@@ -345,7 +349,7 @@ def parse_config(data: dict[str, Any], path: str | Path = "<config>") -> Ablatio
         train_seed=train_seed, train_shard_size=train_shard, train_spp=train_spp, test=test, model=model,
         prior=prior, steps=steps, batch_size=batch_size, lr=float(lr), val_every=val_every, ckpt_every=ckpt_every,
         eval_batch_size=eval_batch, seeds=tuple(seeds), variants=variants, train_simulate=train_sim,
-        augment=augment, select=select,
+        augment=augment, select=select, silog_lambda=float(silog_lambda),
         workers=workers, threads=threads, loader_workers=loader_workers,
         device=device, shard_cache=shard_cache, baselines=baselines, raw=data,
     )

@@ -211,7 +211,8 @@ def header_lines(cfg: AblationConfig) -> tuple[list[str], list[str]]:
     seed = "" if t.recorded else f" seed {t.seed}"
     test = f"test: {t.sim_label()}{seed} on {t.source} {_hw(t.resolution)}, {test_frames}, sensor {t.sensor}"
     header = [f"{train}", f"{test}",
-              f"model: {cfg.model} (prior {cfg.prior}), {cfg.steps} steps × batch {cfg.batch_size}, max lr {cfg.lr:g}; "
+              f"model: {cfg.model} (prior {cfg.prior}), {cfg.steps} steps × batch {cfg.batch_size}, max lr {cfg.lr:g}, SILog λ "
+              f"{cfg.silog_lambda:g}, augmentation {'on' if cfg.augment else 'off'}; "
               f"seeds {list(cfg.seeds)}; " + _selection(cfg)]
     warnings: list[str] = []
     for v in cfg.variants:

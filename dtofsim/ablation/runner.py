@@ -91,7 +91,7 @@ def run_inputs(cfg: AblationConfig, variant: Variant, seed: int, train_id: str, 
         "train_frames": cfg.train_frames, "val_frames": cfg.val_frames, "model": cfg.model, "prior": cfg.prior,
         "steps": cfg.steps, "batch_size": cfg.batch_size, "lr": cfg.lr, "val_every": cfg.val_every,
         "eval_batch_size": cfg.eval_batch_size, "train_simulate": cfg.train_simulate,
-        "augment": cfg.augment, "select": cfg.select,
+        "augment": cfg.augment, "select": cfg.select, "silog_lambda": cfg.silog_lambda,
     }
 
 
@@ -135,7 +135,8 @@ def execute_run(task: RunTask) -> dict[str, Any]:
             val_set = Subset(full, range(n_train, n_train + n_val)) if n_val else None
             tcfg = TrainConfig(model=cfg.model, steps=cfg.steps, batch_size=cfg.batch_size, max_lr=cfg.lr,
                                seed=task.seed, prior=cfg.prior, val_every=cfg.val_every, ckpt_every=cfg.ckpt_every,
-                               num_workers=cfg.loader_workers, device=cfg.device, augment=cfg.augment)
+                               num_workers=cfg.loader_workers, device=cfg.device, augment=cfg.augment,
+                               silog_lambda=cfg.silog_lambda)
             resume = (run_dir / "last.pt").is_file()
             t0 = time.monotonic()
             trainer = Trainer(tcfg, train_set, val_set, run_dir, resume=resume)
