@@ -30,6 +30,8 @@ from .shards.reader import attrs_dict, open_shard, parse_components, read_frame,
 __all__ = ["ShardDataset", "SensorBatchSampler", "collate_mixed", "epoch_seed", "item_at"]
 
 ZONE_KEYS = ("zone_depth", "zone_valid", "zone_label", "zone_uv")
+GT_KEYS = ("rgb", "depth", "intrinsics", "albedo", "normals", "material", "mde_inv", "frame_index", "source")
+"""What re-simulation reads of a stored frame (the ground truth; not the stored zones nor the scene text)."""
 
 
 def epoch_seed(root_seed: int, epoch: int) -> int:
@@ -163,8 +165,8 @@ class ShardDataset(Dataset):
     def item(self, index: int, epoch: int | None = None) -> dict[str, torch.Tensor]:
         """The item at `index`; re-simulated for `epoch` (default: the dataset's) when `resimulate`,
         else the stored zones (the epoch is then ignored)."""
-        keys = None if self.resimulate else ("rgb", "depth", "intrinsics", "mde_inv", "material", "frame_index",
-                                             *ZONE_KEYS)
+        keys = GT_KEYS if self.resimulate else ("rgb", "depth", "intrinsics", "mde_inv", "material", "frame_index",
+                                                *ZONE_KEYS)
         name, i = self.locate(index)
         rec = read_frame(self._file(name), i, keys)
         if self.resimulate:

@@ -391,7 +391,11 @@ def test_report_warns_only_when_a_variant_trains_on_the_test_simulation() -> Non
 def test_shipped_configs_test_on_transient_renders(name: str) -> None:
     cfg = load_config(REPO / "ablations" / name)
     assert cfg.test.kind == "generated" and cfg.test.source == "procedural" and cfg.test.physics == "transient"
-    assert cfg.train_source != cfg.test.source
+    # other frames than training: another source, or other rooms of the same seeded source
+    assert cfg.train_source != cfg.test.source or cfg.train_seed != cfg.test.seed
+    assert cfg.train_simulate == "online"  # rendered once, every variant simulated on the same frames
+    if name == "quick.toml":  # trains on the kind of scene the test renders (issue 20)
+        assert cfg.train_source == "procedural" and cfg.select == "last" and len(cfg.seeds) >= 4
 
 
 def test_ground_truth_physics_keeps_job_ids() -> None:
