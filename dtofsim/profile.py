@@ -8,37 +8,35 @@ new sensor is copying a TOML from `sensors/` and editing values (README, "A new 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, get_type_hints
 
-from .fields import ProfileError, spec
-from .sim.components import COMPONENTS
+import numpy as np
 
-if TYPE_CHECKING:
-    from .sim.components.ce import MiscalibrationParams
-    from .sim.components.od import OverallDistributionParams
-    from .sim.components.ra import RandomAnomaliesParams
-    from .sim.components.sr import SpecificRegionsParams
+from .fields import ProfileError, spec
+from .registry import Registry
 
 __all__ = [
+    "REALISM_TABLES",
     "SPEED_OF_LIGHT_M_S",
     "ProfileError",
+    "RealismTable",
     "SensorProfile",
     "field_table",
     "list_profiles",
     "load_profile",
     "profile_from_toml_text",
+    "realism_section",
 ]
 
 SPEED_OF_LIGHT_M_S = 299_792_458.0
-
-
 
 
 # --------------------------------------------------------------------------------------------
@@ -55,7 +53,10 @@ class Zones:
     fov_deg: tuple[float, float] = spec("deg", "full field of view (horizontal, vertical), zone centres span it", length=2, lo=0.1, hi=170)
     fill_factor: float = spec("1", "fraction of the zone pitch covered by one zone's iFoV, per axis (1 = zones touch)", default=1.0, lo=0.01, hi=2.0)
     samples: int = spec("rays/axis", "sub-rays per zone and axis that sample the iFoV cone (samples² rays per zone)", default=8, lo=1, hi=64)
-    edge_gain: float = spec("1", "relative optical gain of edge zones (corner zones get its square); TMF8820 ≈ 0.6", default=1.0, lo=0.0, hi=1.0)
+    edge_gain: float = spec("1", "relative optical gain of edge zones (corner zones get its square)", default=1.0, lo=0.0, hi=1.0)
+    zone_gain: tuple[float, ...] = spec("1", "relative optical gain of every zone, row-major (illumination × vignetting map, "
+                                        "e.g. from `sensors fit --format tmf882x-json`); replaces edge_gain; empty = edge_gain",
+                                        default=(), lo=0.0, hi=100.0, length=-1)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -84,7 +85,43 @@ class Histogram:
     bins: int = spec("bins", "histogram bins per zone", lo=4, hi=4096)
     bin_width_ps: float = spec("ps", "width of one time bin (round trip)", lo=1.0, hi=1e6)
     pulse_fwhm_ps: float = spec("ps", "full width at half maximum of the laser pulse ⊛ timing jitter (Gaussian)", lo=1.0, hi=1e6)
-    crosstalk: float = spec("1", "fraction of each zone's return that leaks into its 4 neighbours (≈0.01 for ams TMF8820)", default=0.0, lo=0.0, hi=0.5)
+    crosstalk: float = spec("1", "fraction of each zone's return that leaks into its 4 neighbours", default=0.0, lo=0.0, hi=0.5)
+    time_offset_ps: float = spec("ps", "round-trip time from the histogram's start to the arrival of light from zero distance (the "
+                                 "TDC starts before the laser fires); 0 = zero distance at the first bin's edge", default=0.0, lo=0.0, hi=1e7)
+    pulse_shape: tuple[float, ...] = spec("1", "measured single-return histogram (e.g. the reference histogram less its floor): "
+                                          "relative counts one bin records from a return at each time offset, one sample per "
+                                          "pulse_shape_step_ps, peak = the return's time; empty = a Gaussian of pulse_fwhm_ps",
+                                          default=(), lo=0.0, hi=1e12, length=-1)
+    pulse_shape_step_ps: float = spec("ps", "time step between pulse_shape samples; 0 = one bin", default=0.0, lo=0.0, hi=1e6)
+    zone_time_offset_ps: tuple[float, ...] = spec("ps", "extra time offset of each zone, row-major (delay between a zone's "
+                                                  "SPADs and its TDC); moves the zone's histogram and its reported range; "
+                                                  "empty = none", default=(), lo=-1e6, hi=1e6, length=-1)
+    reference_delay_ps: float = spec("ps", "delay of the device's distance zero (its reference histogram's peak) after zero-distance "
+                                     "light; reported ranges are c·delay/2 short, the histogram is not moved", default=0.0,
+                                     lo=-1e6, hi=1e6)
+
+    @property
+    def offset_m(self) -> float:
+        """Radial metres before the histogram's zero distance: c·time_offset/2."""
+        return SPEED_OF_LIGHT_M_S * self.time_offset_ps * 1e-12 / 2.0
+
+    @property
+    def zone_offsets_m(self) -> np.ndarray | float:
+        """Radial metres each zone's returns arrive late: (offset_m + c·zone_time_offset/2) per zone
+        (Z,), or the scalar offset_m when no zone has its own."""
+        if not self.zone_time_offset_ps:
+            return self.offset_m
+        return self.offset_m + SPEED_OF_LIGHT_M_S * np.asarray(self.zone_time_offset_ps, np.float64) * 1e-12 / 2.0
+
+    @property
+    def reference_delay_m(self) -> float:
+        """Radial metres by which reported ranges fall short: c·reference_delay/2."""
+        return SPEED_OF_LIGHT_M_S * self.reference_delay_ps * 1e-12 / 2.0
+
+    @property
+    def span_m(self) -> float:
+        """Radial distance the histogram covers after its zero: bins·bin_m − offset_m."""
+        return self.bins * self.bin_m - self.offset_m
 
     @property
     def bin_m(self) -> float:
@@ -109,6 +146,11 @@ class Photons:
     max_targets: int = spec("targets", "returns reported per zone (the strongest is primary)", default=1, lo=1, hi=16)
     target_order: str = spec("-", "which return is primary", default="strongest", choices=("strongest", "closest"))
     gaussian_above: float = spec("counts", "bins whose mean exceeds this draw a moment-matched normal instead of Poisson (speed; Poisson otherwise)", default=1e9, lo=0.0, hi=1e12)
+    pileup_cycles: float = spec("cycles", "laser cycles per histogram, each recording at most the first photon of a zone (first-photon "
+                                "pile-up, Coates 1968); 0 = every photon counted", default=0.0, lo=0.0, hi=1e12)
+    dead_time_counts: float = spec("counts", "paralyzable SPAD dead time: a zone's sensitivity falls as exp(−N/dead_time_counts), N its "
+                                   "expected incident counts per frame (signal + ambient, all bins); 0 = no dead-time loss",
+                                   default=0.0, lo=0.0, hi=1e12)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -147,28 +189,53 @@ class Firmware:
                              "independent re-test of the detection threshold at the same expected signal", default=False)
 
 
-def _realism_section() -> type:
-    """The `[realism]` table: one sub-table per registered component, declared in its own file
-    (`dtofsim.sim.components.<name>`), so a new component needs no edit here."""
-    fields = [(name, cls.params_class, field(default_factory=cls.params_class)) for name, cls in COMPONENTS.items()]
+@dataclass(frozen=True)
+class RealismTable:
+    """One `[realism.<name>]` table: its parameter dataclass (fields declared with `spec`) and the
+    cross-field check of its values (raises `ProfileError` naming the file)."""
+
+    params: type
+    check: Callable[[Any, str], None]
+
+
+REALISM_TABLES: Registry[RealismTable] = Registry("realism component", package="dtofsim.sim.components")
+"""Component name → its `[realism.<name>]` table, in the paper's order (od, sr, ce, ra). Each
+realism component registers its table beside its behaviour (`dtofsim.sim.components.register`);
+the profile asks this registry, which loads the components on first use, so the profile layer
+imports nothing of the simulator and a new component needs no edit here."""
+
+
+@functools.cache
+def realism_section() -> type:
+    """The `[realism]` section: one field per registered table, built on first use."""
+    fields = [(name, t.params, field(default_factory=t.params)) for name, t in REALISM_TABLES.items()]
     realism = dataclasses.make_dataclass("Realism", fields, frozen=True, kw_only=True)
     realism.__module__ = __name__
     realism.__doc__ = "Parameters of the realism components (each switchable per preset / `components=`)."
     return realism
 
 
-if TYPE_CHECKING:
-    @dataclass(frozen=True, kw_only=True)
-    class Realism:
-        """What `_realism_section()` builds from `COMPONENTS` at run time, spelled out for the type
-        checker only (it cannot follow a registry); tests/test_profile.py keeps the two equal."""
+def __getattr__(name: str) -> Any:
+    if name == "Realism":  # `from dtofsim.profile import Realism` (and pickle) get the built section
+        return realism_section()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-        od: OverallDistributionParams = field(default_factory=OverallDistributionParams)
-        sr: SpecificRegionsParams = field(default_factory=SpecificRegionsParams)
-        ce: MiscalibrationParams = field(default_factory=MiscalibrationParams)
-        ra: RandomAnomaliesParams = field(default_factory=RandomAnomaliesParams)
-else:
-    Realism = _realism_section()
+
+if TYPE_CHECKING:
+    class Realism:
+        """What `realism_section()` builds from the registered tables at run time (a frozen
+        dataclass with one table per component); the type checker cannot follow a registry."""
+
+        def __getattr__(self, name: str) -> Any: ...
+
+
+def _default_realism() -> Any:
+    return realism_section()()
+
+
+def _type_hints(cls: type) -> dict[str, Any]:
+    """`get_type_hints`, with the `Realism` annotation resolved to the built section."""
+    return get_type_hints(cls, localns={"Realism": realism_section()})
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -193,7 +260,7 @@ class SensorProfile:
     photons: Photons = field(default_factory=Photons)
     noise: RangeNoise = field(default_factory=RangeNoise)
     firmware: Firmware = field(default_factory=Firmware)
-    realism: Realism = field(default_factory=Realism)
+    realism: Realism = field(default_factory=_default_realism)
     camera: Camera = field(default_factory=Camera)
     reference: str = spec("-", "datasheet, paper or log the values come from", default="")
     toml_text: str = field(default="", repr=False, compare=False)
@@ -269,7 +336,7 @@ def _check_scalar(where: str, name: str, value: Any, typ: Any, meta: Mapping[str
 def _build(cls: type, data: Any, where: str, prefix: str) -> Any:
     if not isinstance(data, dict):
         raise ProfileError(f"{where}: field '{prefix.rstrip('.') or '<root>'}': expected a table, got {data!r}")
-    hints = get_type_hints(cls)
+    hints = _type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.name not in ("toml_text", "path")}
     unknown = sorted(set(data) - set(fields))
     if unknown:
@@ -291,7 +358,10 @@ def _build(cls: type, data: Any, where: str, prefix: str) -> Any:
             kwargs[name] = _build(section, value, where, full + ".")
         elif getattr(typ, "__origin__", None) is tuple:
             n = f.metadata.get("length")
-            if not isinstance(value, list) or len(value) != n:
+            if n == -1:  # a list of any length (a tabulated shape)
+                if not isinstance(value, list) or len(value) > 65536:
+                    raise ProfileError(f"{where}: field '{full}': expected a list of numbers (at most 65536), got {value!r:.80}")
+            elif not isinstance(value, list) or len(value) != n:
                 raise ProfileError(f"{where}: field '{full}': expected a list of {n} numbers, got {value!r}")
             kwargs[name] = tuple(_check_scalar(where, f"{full}[{i}]", v, float, f.metadata) for i, v in enumerate(value))
         else:
@@ -310,15 +380,24 @@ def _required_fields(cls: type) -> list[str]:
 
 
 def _cross_check(p: SensorProfile, where: str) -> None:
-    span_m = p.histogram.bins * p.histogram.bin_m
+    span_m = p.histogram.span_m
     if p.range.max_m > span_m:
+        offset = " − time_offset" if p.histogram.time_offset_ps else ""
         raise ProfileError(
             f"{where}: field 'range.max_m': {p.range.max_m} m exceeds the histogram span "
-            f"bins·bin_width = {span_m:.3f} m; raise histogram.bins or histogram.bin_width_ps")
+            f"bins·bin_width{offset} = {span_m:.3f} m; raise histogram.bins or histogram.bin_width_ps")
+    for name, values in (("zones.zone_gain", p.zones.zone_gain), ("histogram.zone_time_offset_ps", p.histogram.zone_time_offset_ps)):
+        if values and len(values) != p.rows * p.cols:
+            raise ProfileError(f"{where}: field '{name}': expected {p.rows * p.cols} values (rows·cols, row-major) "
+                               f"or an empty list, got {len(values)}")
+    shape = p.histogram.pulse_shape
+    if shape and (len(shape) < 3 or max(shape) <= 0):
+        raise ProfileError(f"{where}: field 'histogram.pulse_shape': expected at least 3 samples with a positive maximum "
+                           f"(or an empty list for a Gaussian pulse), got {len(shape)} samples, maximum {max(shape):g}")
     if p.range.min_m >= p.range.max_m:
         raise ProfileError(f"{where}: field 'range.min_m': {p.range.min_m} must be below range.max_m = {p.range.max_m}")
-    for name, cls in COMPONENTS.items():
-        cls.check(getattr(p.realism, name), where)
+    for name, table in REALISM_TABLES.items():
+        table.check(getattr(p.realism, name), where)
 
 
 def profile_from_toml_text(text: str, where: str = "<text>") -> SensorProfile:
@@ -381,7 +460,7 @@ def field_table(profile: SensorProfile | None = None) -> list[tuple[str, str, st
     rows: list[tuple[str, str, str, str]] = []
 
     def walk(cls: type, obj: Any, prefix: str) -> None:
-        hints = get_type_hints(cls)
+        hints = _type_hints(cls)
         for f in dataclasses.fields(cls):
             if f.name in ("toml_text", "path"):
                 continue

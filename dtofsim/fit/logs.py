@@ -26,12 +26,14 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FORMATS", "LogError", "ZoneLog", "estimate_lag_ms", "read_csv_log", "read_eth_matrix_tof",
-           "read_log", "read_zju_l5"]
+__all__ = ["FORMATS", "ST_VALID_STATUS", "LogError", "ZoneLog", "estimate_lag_ms", "eth_valid", "read_csv_log",
+           "read_eth_matrix_tof", "read_eth_tof", "read_log", "read_zju_l5"]
 
 FORMATS = ("eth-matrix-tof", "zju-l5", "csv")
 ST_VALID_STATUS = (5, 9)
 """VL53L5CX target status codes that mean a valid range (ST UM2884)."""
+ST_VL53L5CX = "ST VL53L5CX"
+"""The sensor of the ETH Matrix-ToF flights and of ZJU-L5 (DEPTHOR++ §IV)."""
 
 
 class LogError(ValueError):
@@ -53,6 +55,8 @@ class ZoneLog:
         reflectance: (N,) target reflectance where known, else NaN.
         lag_ms: estimated clock lag of the ranges behind the reference (None if not estimated).
         note: what the reader selected and why (shown in the fit report).
+        device: the sensor the format is of ("ST VL53L5CX" for ETH Matrix-ToF and ZJU-L5), "" where
+            it does not say (a plain table); `sensors fit` warns when the base profile is another.
     """
 
     source: str
@@ -67,6 +71,7 @@ class ZoneLog:
     reflectance: np.ndarray
     lag_ms: float | None = None
     note: str = ""
+    device: str = ""
 
     @property
     def n_frames(self) -> int:
@@ -94,7 +99,8 @@ def concat_logs(logs: list[ZoneLog]) -> ZoneLog:
     return ZoneLog(source=" + ".join(lg.source for lg in logs), rows=logs[0].rows, cols=logs[0].cols,
                    frame=np.concatenate(frames), zone=cat("zone"), range_m=cat("range_m"), valid=cat("valid"),
                    status=cat("status"), reference_m=cat("reference_m"), reflectance=cat("reflectance"),
-                   lag_ms=float(np.median(lags)) if lags else None, note="; ".join(lg.note for lg in logs if lg.note))
+                   lag_ms=float(np.median(lags)) if lags else None, note="; ".join(lg.note for lg in logs if lg.note),
+                   device=" + ".join(sorted({lg.device for lg in logs if lg.device})))
 
 
 # ------------------------------------------------------------------------------------------
@@ -102,8 +108,10 @@ def concat_logs(logs: list[ZoneLog]) -> ZoneLog:
 # ------------------------------------------------------------------------------------------
 
 
-def _read_eth_tof(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(timestamps_ms (F,), distance_m (F, 64), nb_targets (F, 64), status (F, 64))."""
+def read_eth_tof(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(timestamps_ms (F,), distance_m (F, 64), nb_targets (F, 64), status (F, 64)) of an ETH
+    Matrix-ToF `state_ToF.csv`: per frame a timestamp line, then 64 `distance_mm,nb_targets,status`
+    lines (zones row-major). The one reader of that file (`sensors fit`, `predict --zones`)."""
     try:
         raw = np.loadtxt(path, delimiter=",", dtype=np.float64, ndmin=2)
     except (OSError, ValueError) as exc:
@@ -159,6 +167,12 @@ def estimate_lag_ms(tof_ms: np.ndarray, measured_m: np.ndarray, ref_t_ms: np.nda
     return best
 
 
+def eth_valid(nb_targets: np.ndarray, status: np.ndarray) -> np.ndarray:
+    """Valid ETH Matrix-ToF readings: a target reported (nb_targets ≥ 1) with a valid ST status
+    (5 or 9, UM2884). The flights' firmware reports one target per zone (nb_targets is 0 or 1)."""
+    return np.isin(np.asarray(status).astype(np.int64), ST_VALID_STATUS) & (np.asarray(nb_targets) > 0)
+
+
 def read_eth_matrix_tof(folder: str | Path, lag_ms: float | None = None, zones: tuple[int, ...] = (27, 28, 35, 36),
                         max_offaxis_deg: float = 45.0 / 8.0, fov_deg: float = 45.0, drone: str = "Drone",
                         target: str = "Surface") -> ZoneLog:
@@ -179,7 +193,7 @@ def read_eth_matrix_tof(folder: str | Path, lag_ms: float | None = None, zones: 
         raise LogError(f"{root}: not an ETH Matrix-ToF flight folder (no state_ToF.csv)")
     if not vicon_path.is_file():
         raise LogError(f"{root}: no reference: state_Vicon.csv is missing, so nothing can be fitted")
-    t_tof, dist, nb, status = _read_eth_tof(tof_path)
+    t_tof, dist, nb, status = read_eth_tof(tof_path)
     bodies = _read_vicon(vicon_path)
     for body in (drone, target):
         if body not in bodies or bodies[body][0].size < 2:
@@ -193,7 +207,7 @@ def read_eth_matrix_tof(folder: str | Path, lag_ms: float | None = None, zones: 
         raise LogError(f"{root}: the clocks do not match: ToF stamps {t_tof.min():.0f}–{t_tof.max():.0f} ms, "
                        f"Vicon stamps {t_d.min():.0f}–{t_d.max():.0f} ms overlap for {max(overlap, 0):.0f} ms only")
     z = np.asarray(zones, np.int64)
-    valid = np.isin(status, ST_VALID_STATUS) & (nb == 1)
+    valid = eth_valid(nb, status)
     centre = np.where(valid[:, z], dist[:, z], np.nan)
     with warnings.catch_warnings():  # frames where no selected zone is valid give NaN, as meant
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -226,7 +240,8 @@ def read_eth_matrix_tof(folder: str | Path, lag_ms: float | None = None, zones: 
             f"(panel within {max_offaxis_deg:.2f}° of the axis, floor clear)")
     return ZoneLog(source=str(root), rows=8, cols=8, frame=fr, zone=zz,
                    range_m=np.where(nb[fr, zz] > 0, rng_m, np.nan), valid=valid[fr, zz], status=status[fr, zz],
-                   reference_m=np.repeat(r[f_idx], z.size), reflectance=np.full(n, np.nan), lag_ms=float(lag_ms), note=note)
+                   reference_m=np.repeat(r[f_idx], z.size), reflectance=np.full(n, np.nan), lag_ms=float(lag_ms), note=note,
+                   device=ST_VL53L5CX)
 
 
 # ------------------------------------------------------------------------------------------
@@ -280,7 +295,7 @@ def read_zju_l5(paths: list[str | Path] | str | Path) -> ZoneLog:
     return ZoneLog(source=str(items[0]) if len(items) == 1 else f"{len(files)} ZJU-L5 frames", rows=8, cols=8,
                    frame=a["frame"][keep], zone=a["zone"][keep], range_m=a["range_m"][keep], valid=a["valid"][keep],
                    status=np.full(n, -1), reference_m=a["reference_m"][keep], reflectance=np.full(n, np.nan),
-                   note=f"{len(files)} frames, reference = median GT depth per zone rectangle")
+                   note=f"{len(files)} frames, reference = median GT depth per zone rectangle", device=ST_VL53L5CX)
 
 
 def read_csv_log(path: str | Path, rows: int, cols: int) -> ZoneLog:
