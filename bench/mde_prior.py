@@ -38,7 +38,7 @@ TERMS = ("warp", "drift", "edge_shift_frac", "blur_frac", "texture", "noise", "m
 
 
 def frames_of(source: str, n: int, seed: int, resolution: tuple[int, int]) -> list[Any]:
-    from dtofsim.generate.sources import open_source
+    from dtofsim.sources import open_source
 
     if source in ("procedural", "synthetic"):
         src = open_source(source, root_seed=seed, resolution=resolution, spp=8 if source == "procedural" else None)

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from dtofsim import Frame
-from dtofsim.generate.sources import synthetic_frame
+from dtofsim.sources.synthetic import synthetic_frame
 from dtofsim.labels import OUTSIDE_FOV
 from dtofsim.measurement import sparse_map
 from dtofsim.model.augment import Augment, crop_item, flip_item, jitter_rgb

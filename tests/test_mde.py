@@ -198,7 +198,7 @@ def test_synthetic_rejects_bad_parameters_and_shapes():
 
 
 def test_aligned_errors_protocol_and_calibration_on_numpy_rooms():
-    from dtofsim.generate.sources import synthetic_frame
+    from dtofsim.sources.synthetic import synthetic_frame
     from dtofsim.mde.calibration import aligned_errors
 
     fr = make_frame()
