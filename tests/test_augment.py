@@ -10,12 +10,12 @@ import pytest
 import torch
 
 from dtofsim import Frame
-from dtofsim.sources.synthetic import synthetic_frame
 from dtofsim.labels import OUTSIDE_FOV
 from dtofsim.measurement import sparse_map
 from dtofsim.model.augment import Augment, crop_item, flip_item, jitter_rgb
 from dtofsim.profile import load_profile
 from dtofsim.sim.simulate import simulate
+from dtofsim.sources.synthetic import synthetic_frame
 
 W, H = 64, 48
 

@@ -198,8 +198,8 @@ def test_synthetic_rejects_bad_parameters_and_shapes():
 
 
 def test_aligned_errors_protocol_and_calibration_on_numpy_rooms():
-    from dtofsim.sources.synthetic import synthetic_frame
     from dtofsim.mde.calibration import aligned_errors
+    from dtofsim.sources.synthetic import synthetic_frame
 
     fr = make_frame()
     exact = 3.0 / fr.depth + 0.2  # an affine of the true inverse depth
