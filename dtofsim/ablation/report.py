@@ -82,7 +82,7 @@ def summarise(runs: list[dict[str, Any]], variants: list[str]) -> dict[str, dict
 def _interval_rows(d: np.ndarray) -> dict[str, Any]:
     iv = crossed_interval(d)
     return {"mean": iv.mean, "lo": iv.lo, "hi": iv.hi, "p": iv.p, "df": iv.df, "frames": iv.frames,
-            "excludes_zero": bool(iv.lo is not None and (iv.lo > 0 or iv.hi < 0))}
+            "excludes_zero": bool(iv.lo is not None and iv.hi is not None and (iv.lo > 0 or iv.hi < 0))}
 
 
 def _holm_rmse(rows: list[dict[str, Any]]) -> None:
@@ -155,7 +155,7 @@ def versus_base(per_frame: dict[str, dict[int, dict[str, Any]]], variants: list[
                "relative": float(d.mean() / ref) if ref else None,
                "relative_lo": None, "relative_hi": None}
         iv = crossed_interval(d)
-        if iv.lo is not None and ref:
+        if iv.lo is not None and iv.hi is not None and ref:
             row["relative_lo"], row["relative_hi"] = iv.lo / ref, iv.hi / ref
         out.append(row)
     _holm_rmse(out)

@@ -354,7 +354,7 @@ def _run_locked(cfg: AblationConfig, out: Path, *, resume: bool, engine: str, wo
     order = {(v.name, s): i for i, (v, s) in enumerate((v, s) for v in cfg.variants for s in cfg.seeds)}
     runs.sort(key=lambda r: order[(r["variant"], r["seed"])])
     loads = [r["load_avg"][0] for r in runs if r.get("load_avg")]
-    timing = {"generation_s": round(gen_s, 1), "total_s": round(time.monotonic() - t_start, 1)}
+    timing: dict[str, Any] = {"generation_s": round(gen_s, 1), "total_s": round(time.monotonic() - t_start, 1)}
     if loads:
         timing["load_avg_1m_at_run_ends"] = f"{min(loads):.1f}–{max(loads):.1f} (median {float(np.median(loads)):.1f})"
     files, warnings = write_report(cfg, out, runs, baselines, test_rec=test_rec, per_frame=_per_frame(cfg, out),
