@@ -20,7 +20,8 @@ class ProfileError(ValueError):
 
 def spec(unit: str, doc: str, *, default: Any = dataclasses.MISSING, lo: float | None = None,
          hi: float | None = None, length: int | None = None, choices: tuple[str, ...] | None = None) -> Any:
-    """Declare a profile field with its unit, meaning and admissible range."""
+    """Declare a profile field with its unit, meaning and admissible range (`length`: a list of that
+    many numbers; −1: a list of any length, checked by the profile's cross-field rules)."""
     meta = {"unit": unit, "doc": doc, "lo": lo, "hi": hi, "length": length, "choices": choices}
     if default is dataclasses.MISSING:
         return field(metadata=meta)

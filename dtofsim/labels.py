@@ -18,6 +18,7 @@ REGION_ABSENCE = 4  # `sr`: irregular region whose returns are lost (dark, glass
 RANDOM_BLANK = 5  # `ra`: randomly blanked point
 SIGMA_TOO_HIGH = 6  # firmware: σ above the device's limit (ST VL53L5CX status 3)
 INCONSISTENT = 7  # firmware: no target at the previous range (ST VL53L5CX status 10)
+DROPPED_FRAME = 8  # firmware: the device reported no target in the whole frame (a dropped frame)
 # Wrong values (valid == True)
 REGION_ERROR = 16  # `sr`: irregular region with a wrong value
 CALIBRATION_SHIFT = 17  # `ce`: background point displaced by a calibration error
@@ -35,6 +36,7 @@ LABELS: dict[int, str] = {
     RANDOM_BLANK: "missing: random blank",
     SIGMA_TOO_HIGH: "missing: rejected by the firmware, sigma too high",
     INCONSISTENT: "missing: rejected by the firmware, no target in the previous frame",
+    DROPPED_FRAME: "missing: dropped frame, the device reported no target in it",
     REGION_ERROR: "wrong: specific-region error",
     CALIBRATION_SHIFT: "wrong: calibration shift",
     RANDOM_NOISE: "wrong: random noise",
@@ -45,7 +47,7 @@ LABELS: dict[int, str] = {
 """Code → meaning for every label a `Measurement` can carry."""
 
 MISSING_CODES = frozenset({OUTSIDE_FOV, OUT_OF_RANGE, LOW_SIGNAL, REGION_ABSENCE, RANDOM_BLANK, SIGMA_TOO_HIGH,
-                           INCONSISTENT})
+                           INCONSISTENT, DROPPED_FRAME})
 WRONG_CODES = frozenset({REGION_ERROR, CALIBRATION_SHIFT, RANDOM_NOISE, MULTIPATH, TRANSPARENT, MIXED_EDGE})
 
 

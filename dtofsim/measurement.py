@@ -9,6 +9,7 @@ where the return projects in the RGB image.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -54,6 +55,8 @@ class Measurement:
         histogram: (R, C, B) float32 photon counts, or None when not kept.
         image_shape: (H, W) of the RGB image the points project into.
         config: readable text of what produced this measurement (preset, components, seed).
+        conditions: the sequence's conditions the physics ran under (`dtofsim.sim.conditions`;
+            None for the `ideal` and baseline presets and for real data).
     """
 
     depth: np.ndarray
@@ -68,6 +71,7 @@ class Measurement:
     image_shape: tuple[int, int]
     histogram: np.ndarray | None = None
     config: str = field(default="", repr=False)
+    conditions: Any = field(default=None, repr=False)
 
     @property
     def shape(self) -> tuple[int, int]:

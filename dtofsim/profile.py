@@ -17,7 +17,7 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, get_type_hints
 
-from .fields import ProfileError, spec
+from .fields import ProfileError, check_ordered_pairs, spec
 from .sim.components import COMPONENTS
 
 if TYPE_CHECKING:
@@ -30,6 +30,7 @@ __all__ = [
     "SPEED_OF_LIGHT_M_S",
     "ProfileError",
     "SensorProfile",
+    "SequenceConditions",
     "field_table",
     "list_profiles",
     "load_profile",
@@ -56,6 +57,9 @@ class Zones:
     fill_factor: float = spec("1", "fraction of the zone pitch covered by one zone's iFoV, per axis (1 = zones touch)", default=1.0, lo=0.01, hi=2.0)
     samples: int = spec("rays/axis", "sub-rays per zone and axis that sample the iFoV cone (samples² rays per zone)", default=8, lo=1, hi=64)
     edge_gain: float = spec("1", "relative optical gain of edge zones (corner zones get its square); TMF8820 ≈ 0.6", default=1.0, lo=0.0, hi=1.0)
+    gain: tuple[float, ...] = spec("1", "per-zone optical gain of one device, rows·cols values in row-major order (empty: all 1); "
+                                   "multiplies each zone's returns (illumination and collection differ from zone to zone)",
+                                   default=(), length=-1, lo=0.0, hi=100.0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -143,8 +147,38 @@ class Firmware:
 
     enabled: bool = spec("-", "switch the whole section off without editing its values", default=True)
     max_sigma_m: float = spec("m", "returns whose reported σ exceeds this are rejected (ST status 3)", default=1000.0, lo=0.0, hi=1000.0)
-    consecutive: bool = spec("-", "a return must also have been detected in the previous frame (ST status 10); modelled as an "
-                             "independent re-test of the detection threshold at the same expected signal", default=False)
+    consecutive: bool = spec("-", "a return must also have been detected in the previous frame (ST status 10); the previous "
+                             "frame is an independent count of the same scene seen before the sensor moved by conditions.motion_m", default=False)
+    max_step_m: float = spec("m", "with consecutive: the previous frame's detection counts only within this distance of the current "
+                             "range (a range step per frame beyond it is status 10 too); 1000 = any detection counts", default=1000.0, lo=0.0, hi=1000.0)
+    frame_dropout: float = spec("1", "probability that the device reports no target in a whole frame (a dropped frame, ST status 255 "
+                                "in every zone); with consecutive the frame after it loses its returns too", default=0.0, lo=0.0, hi=1.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SequenceConditions:
+    """What varies between captures of one device, as distributions drawn once per sequence.
+
+    One real capture is one sample of the sensor's conditions: the photon budget (target
+    reflectance, cover glass, temperature), the ambient light, the noise floor and the bias
+    change from capture to capture (docs/PHYSICS.md §15). A *sequence* is a job's run of
+    `sequence_length` consecutive frames: frame i belongs to sequence i // sequence_length and
+    all its frames share one draw from `SeedSequence([seed, sequence])` (`dtofsim.sim.conditions`).
+    Every width is 0 by default: each sequence is the profile's nominal condition, as before.
+    `dtofsim sensors fit` estimates the widths from the spread between captures.
+    """
+
+    sequence_length: int = spec("frames", "consecutive frames sharing one draw of the conditions (sequence = frame index // sequence_length)", default=32, lo=1, hi=10**9)
+    signal_log_sigma: float = spec("1", "σ of ln(m): the photon budget of a sequence is signal_at_1m·m, m log-normal with median 1 (target reflectance, optics, temperature)", default=0.0, lo=0.0, hi=3.0)
+    signal_range: tuple[float, float] = spec("1", "bounds of the photon-budget multiplier m (draws are clipped to them)", default=(0.25, 4.0), length=2, lo=0.0, hi=100.0)
+    ambient_log_sigma: float = spec("1", "σ of ln(a): the ambient of a sequence is ambient_per_bin·a, a log-normal with median 1 (room light, sunlight)", default=0.0, lo=0.0, hi=3.0)
+    ambient_range: tuple[float, float] = spec("1", "bounds of the ambient multiplier a (draws are clipped to them)", default=(0.1, 10.0), length=2, lo=0.0, hi=1000.0)
+    floor_sigma_m: float = spec("m", "σ of a sequence's noise floor around noise.floor_m (normal, clipped to floor_range_m)", default=0.0, lo=0.0, hi=1.0)
+    floor_range_m: tuple[float, float] = spec("m", "bounds of a sequence's noise floor", default=(0.0, 0.1), length=2, lo=0.0, hi=10.0)
+    bias_sigma_m: float = spec("m", "σ of a sequence's range offset added to noise.bias_m (normal, clipped to bias_range_m)", default=0.0, lo=0.0, hi=1.0)
+    bias_range_m: tuple[float, float] = spec("m", "bounds of that offset", default=(-0.2, 0.2), length=2, lo=-10.0, hi=10.0)
+    motion_m: tuple[float, float] = spec("m/frame", "[low, high] of the sensor's displacement along its axis between consecutive frames (> 0 towards the scene), uniform per sequence: what the previous frame saw for firmware.consecutive", default=(0.0, 0.0), length=2, lo=-10.0, hi=10.0)
+    source: str = spec("-", "where these distributions come from (e.g. the captures of a `sensors fit`)", default="")
 
 
 def _realism_section() -> type:
@@ -193,6 +227,7 @@ class SensorProfile:
     photons: Photons = field(default_factory=Photons)
     noise: RangeNoise = field(default_factory=RangeNoise)
     firmware: Firmware = field(default_factory=Firmware)
+    conditions: SequenceConditions = field(default_factory=SequenceConditions)
     realism: Realism = field(default_factory=Realism)
     camera: Camera = field(default_factory=Camera)
     reference: str = spec("-", "datasheet, paper or log the values come from", default="")
@@ -291,8 +326,9 @@ def _build(cls: type, data: Any, where: str, prefix: str) -> Any:
             kwargs[name] = _build(section, value, where, full + ".")
         elif getattr(typ, "__origin__", None) is tuple:
             n = f.metadata.get("length")
-            if not isinstance(value, list) or len(value) != n:
-                raise ProfileError(f"{where}: field '{full}': expected a list of {n} numbers, got {value!r}")
+            if not isinstance(value, list) or (n >= 0 and len(value) != n):
+                what = f"a list of {n} numbers" if n >= 0 else "a list of numbers"
+                raise ProfileError(f"{where}: field '{full}': expected {what}, got {value!r}")
             kwargs[name] = tuple(_check_scalar(where, f"{full}[{i}]", v, float, f.metadata) for i, v in enumerate(value))
         else:
             kwargs[name] = _check_scalar(where, full, value, typ, f.metadata)
@@ -315,8 +351,13 @@ def _cross_check(p: SensorProfile, where: str) -> None:
         raise ProfileError(
             f"{where}: field 'range.max_m': {p.range.max_m} m exceeds the histogram span "
             f"bins·bin_width = {span_m:.3f} m; raise histogram.bins or histogram.bin_width_ps")
+    if p.zones.gain and len(p.zones.gain) != p.rows * p.cols:
+        raise ProfileError(f"{where}: field 'zones.gain': expected {p.rows * p.cols} values (rows·cols) or none, "
+                           f"got {len(p.zones.gain)}")
     if p.range.min_m >= p.range.max_m:
         raise ProfileError(f"{where}: field 'range.min_m': {p.range.min_m} must be below range.max_m = {p.range.max_m}")
+    check_ordered_pairs(where, "conditions.", p.conditions,
+                        ("signal_range", "ambient_range", "floor_range_m", "bias_range_m", "motion_m"))
     for name, cls in COMPONENTS.items():
         cls.check(getattr(p.realism, name), where)
 

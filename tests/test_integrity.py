@@ -21,7 +21,7 @@ from dtofsim.mde.store import add_prior_to_shards
 from dtofsim.shards.integrity import verify
 from dtofsim.shards.manifest import Manifest
 from dtofsim.shards.reader import open_shard, read_frame
-from dtofsim.shards.schema import CorruptShardError, SchemaError
+from dtofsim.shards.schema import SCHEMA_VERSION, CorruptShardError, SchemaError
 from dtofsim.shards.update import update_shard
 
 V1_0 = Path(__file__).parent / "data" / "shards_v1_0"
@@ -81,7 +81,7 @@ def same_items(a: list[dict], b: list[dict]) -> bool:
 
 def test_every_dataset_carries_fletcher32(job):
     with h5py.File(job / "shard-00000.h5", "r") as f:
-        assert f.attrs["schema_version"] == "1.1" and "attrs_sha256" in f.attrs
+        assert f.attrs["schema_version"] == SCHEMA_VERSION and "attrs_sha256" in f.attrs
         for name, ds in f.items():
             if ds.dtype.kind == "O":  # variable-length strings: HDF5 allows no filter on them
                 continue

@@ -30,9 +30,10 @@ __all__ = [
 ]
 
 FORMAT_NAME = "dtofsim-shard"
-SCHEMA_VERSION = "1.1"
+SCHEMA_VERSION = "1.2"
 """major.minor: a reader accepts any minor of its major; a newer major is refused.
-1.1: Fletcher-32 on every dataset (checked on every read) and `attrs_sha256`."""
+1.1: Fletcher-32 on every dataset (checked on every read) and `attrs_sha256`.
+1.2: the optional per-frame `sequence_id` and `cond_*` datasets (the sequence's conditions)."""
 
 COMPRESSIONS = ("blosc-lz4", "blosc-zstd", "gzip", "lzf", "none")
 DEFAULT_COMPRESSION = "blosc-lz4"
@@ -87,6 +88,12 @@ DATASETS: dict[str, DatasetSpec] = {
         DatasetSpec("sim_config", (), "str", True, "the simulator's own text of what produced the zones"),
         DatasetSpec("frame_index", (), "int64", True, "global frame index in the job (the simulator's sample_id)"),
         DatasetSpec("frame_seed", (), "uint64", True, "seed the source used for this frame (0 when it uses none)"),
+        DatasetSpec("sequence_id", (), "int64", False, "sequence of the frame (frame_index // conditions.sequence_length); its frames share one draw of the conditions"),
+        DatasetSpec("cond_signal_scale", (), "float32", False, "the sequence's photon-budget multiplier (signal_at_1m·scale)"),
+        DatasetSpec("cond_ambient_scale", (), "float32", False, "the sequence's ambient multiplier (ambient_per_bin·scale)"),
+        DatasetSpec("cond_noise_floor_m", (), "float32", False, "the sequence's noise floor (noise.floor_m), m"),
+        DatasetSpec("cond_bias_m", (), "float32", False, "the sequence's range offset added to noise.bias_m, m"),
+        DatasetSpec("cond_motion_m", (), "float32", False, "the sensor's displacement along its axis since the previous frame, m (> 0 towards the scene)"),
     )
 }
 

@@ -178,6 +178,8 @@ def frame_record(
         "mde_inv": mde_inv,
     }
     rec.update({k: v for k, v in optional.items() if v is not None})
+    if getattr(m, "conditions", None) is not None:  # physics presets: the sequence's conditions
+        rec.update(m.conditions.as_record())
     return rec
 
 

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .. import labels as L
+from .histogram import poisson_counts
 
 if TYPE_CHECKING:
     from ..profile import SensorProfile
@@ -32,16 +33,24 @@ def describe_firmware(profile: SensorProfile) -> str:
     """Readable text of the validity rules and convention, for `describe()`."""
     fw = profile.firmware
     rules = "off" if not fw.enabled else f"max_sigma_m={fw.max_sigma_m:g}, consecutive={fw.consecutive}"
+    if fw.enabled and fw.consecutive and fw.max_step_m < 1000.0:
+        rules += f", max_step_m={fw.max_step_m:g}"
+    if fw.enabled and fw.frame_dropout > 0:
+        rules += f", frame_dropout={fw.frame_dropout:g}"
     return f"firmware({rules}); reports={profile.range.reports}"
 
 
-def apply_validity(state: ZoneState, profile: SensorProfile, prev_found: np.ndarray | None = None) -> None:
+def apply_validity(state: ZoneState, profile: SensorProfile, prev_found: np.ndarray | None = None,
+                   prev_range_m: np.ndarray | None = None, dropped: bool = False) -> None:
     """Reject valid primary returns by the firmware's rules (in place; histograms kept).
 
     `prev_found` (Z,) says whether the previous frame detected a target in each zone (the
-    physics counts an independent histogram of the same expected signal for it); with
-    `consecutive`, a return without one is rejected, so near the detection threshold a return
-    survives with probability ≈ p², as ST's two-frame rule gives.
+    physics counts an independent histogram of the scene as the sensor saw it one frame earlier,
+    `conditions.motion_m` further back); with `consecutive`, a return without one is rejected, so
+    near the detection threshold a return survives with probability ≈ p², as ST's two-frame rule
+    gives. Where `max_step_m` is set, a previous detection farther than that from the current
+    range (`prev_range_m`, its strongest bin) does not count either. `dropped`: the device drops
+    this whole frame (`frame_dropout`, drawn by the physics): every return becomes missing.
     """
     fw = profile.firmware
     if not fw.enabled:
@@ -50,9 +59,15 @@ def apply_validity(state: ZoneState, profile: SensorProfile, prev_found: np.ndar
     if noisy.any():
         state.invalidate(noisy, L.SIGMA_TOO_HIGH)
     if fw.consecutive and prev_found is not None:
-        lost = state.valid & ~np.asarray(prev_found, bool)
+        seen = np.asarray(prev_found, bool)
+        if prev_range_m is not None and fw.max_step_m < 1000.0:
+            with np.errstate(invalid="ignore"):
+                seen = seen & (np.abs(np.asarray(prev_range_m) - state.range_m) <= fw.max_step_m + profile.histogram.bin_m)
+        lost = state.valid & ~seen
         if lost.any():
             state.invalidate(lost, L.INCONSISTENT)
+    if dropped and state.valid.any():
+        state.invalidate(state.valid.copy(), L.DROPPED_FRAME)
 
 
 def redraw_histograms(state: ZoneState, mask: np.ndarray, profile: SensorProfile, rng: np.random.Generator) -> None:
@@ -65,13 +80,15 @@ def redraw_histograms(state: ZoneState, mask: np.ndarray, profile: SensorProfile
     hs = profile.histogram
     b = state.histogram.shape[1]
     centres = (np.arange(b) + 0.5) * hs.bin_m
-    amb = np.nan_to_num(state.ambient[idx], nan=0.0)[:, None]
+    amb = np.nan_to_num(state.ambient[idx], nan=0.0)
     sig = np.where(state.valid[idx], np.nan_to_num(state.signal[idx], nan=0.0), 0.0)[:, None]
     r = np.nan_to_num(state.range_m[idx], nan=-1e9)[:, None]
     sd = max(hs.pulse_sigma_m, 0.5 * hs.bin_m)
-    pulse = np.exp(-0.5 * ((centres[None, :] - r) / sd) ** 2) * (hs.bin_m / (math.sqrt(2 * math.pi) * sd))
-    lam = amb + np.maximum(sig, 0.0) * pulse
-    state.histogram[idx] = rng.poisson(lam).astype(state.histogram.dtype)
+    x = (centres[None, :] - r) / sd
+    # the pulse within 4σ (as the physics' pulse filter is truncated), so the counting draws only its bins
+    pulse = np.where(np.abs(x) <= 4.0, np.exp(-0.5 * x * x), 0.0) * (hs.bin_m / (math.sqrt(2 * math.pi) * sd))
+    counts = poisson_counts(np.maximum(sig, 0.0) * pulse, amb, rng, profile.photons.gaussian_above)
+    state.histogram[idx] = counts.astype(state.histogram.dtype)
 
 
 def to_reported(state: ZoneState, ctx: SimContext) -> None:

@@ -133,17 +133,14 @@ def lookup_depth(depth: np.ndarray, k: np.ndarray, origin: np.ndarray, dirs: np.
     o = np.asarray(origin, np.float64)
     d = dirs.reshape(-1, 3)
     # start from the point at infinity (pure direction), i.e. the camera-centred answer
-    uv, _ = project(d, k)
-    pix = _pixel_index(uv, w, h)
+    pix = _project_pixels(d, k, w, h)
     zval = np.where(pix >= 0, flat[np.maximum(pix, 0)], 0.0)
     if not np.any(o):
         iterations = 0  # a camera-centred ray meets the depth map where it projects
     for _ in range(iterations):
         with np.errstate(divide="ignore", invalid="ignore"):
             s = (zval - o[2]) / d[:, 2]
-        pts = o + s[:, None] * d
-        uv, _ = project(pts, k)
-        pix2 = _pixel_index(uv, w, h)
+        pix2 = _project_pixels(o + s[:, None] * d, k, w, h)
         ok = (pix2 >= 0) & (zval > 0)
         pix = np.where(ok, pix2, pix)
         zval = np.where(pix >= 0, flat[np.maximum(pix, 0)], 0.0)
@@ -168,9 +165,21 @@ def nearest_pixel(uv: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, n
 
 
 def _pixel_index(uv: np.ndarray, w: int, h: int) -> np.ndarray:
-    """Flat pixel index of each point, -1 outside the image."""
-    x, y, inside = nearest_pixel(uv, (h, w))
-    return np.where(inside, y * w + x, -1)
+    """Flat pixel index of each point, -1 outside the image (what `nearest_pixel` gives, in one pass)."""
+    x = np.floor(uv[..., 0] + 0.5)
+    y = np.floor(uv[..., 1] + 0.5)
+    inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)  # False for NaN
+    return np.where(inside, y * w + x, -1.0).astype(np.int64)
+
+
+def _project_pixels(points: np.ndarray, k: np.ndarray, w: int, h: int) -> np.ndarray:
+    """Flat pixel index of camera-frame points (N, 3), -1 outside the image or behind nothing."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / points[:, 2]
+        x = np.floor(k[0, 0] * points[:, 0] * inv + (k[0, 2] + 0.5))
+        y = np.floor(k[1, 1] * points[:, 1] * inv + (k[1, 2] + 0.5))
+    inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+    return np.where(inside, y * w + x, -1.0).astype(np.int64)
 
 
 def normals_from_depth(depth: np.ndarray, k: np.ndarray, pixel: np.ndarray) -> np.ndarray:
@@ -181,15 +190,19 @@ def normals_from_depth(depth: np.ndarray, k: np.ndarray, pixel: np.ndarray) -> n
     sampled pixels are touched.
     """
     h, w = depth.shape
-    ys, xs = np.divmod(np.maximum(pixel, 0), w)
+    p = np.maximum(pixel, 0)
+    ys, xs = np.divmod(p, w)
     flat = depth.reshape(-1)
-    x0, x1 = np.maximum(xs - 1, 0), np.minimum(xs + 1, w - 1)
-    y0, y1 = np.maximum(ys - 1, 0), np.minimum(ys + 1, h - 1)
-    z = flat[ys * w + xs].astype(np.float64)
-    zu = (flat[ys * w + x1] - flat[ys * w + x0]) / np.maximum(x1 - x0, 1)
-    zv = (flat[y1 * w + xs] - flat[y0 * w + xs]) / np.maximum(y1 - y0, 1)
+    left, right = np.where(xs > 0, p - 1, p), np.where(xs < w - 1, p + 1, p)
+    up, down = np.where(ys > 0, p - w, p), np.where(ys < h - 1, p + w, p)
+    z = flat[p].astype(np.float64)
+    zu = (flat[right] - flat[left]) / np.maximum(right - left, 1)
+    zv = (flat[down] - flat[up]) / np.maximum((down - up) // w, 1)
     fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
-    n = np.stack([fx * zu, fy * zv, -(z + (xs - cx) * zu + (ys - cy) * zv)], axis=-1)
-    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+    n = np.empty((p.size, 3))
+    n[:, 0] = fx * zu
+    n[:, 1] = fy * zv
+    n[:, 2] = -(z + (xs - cx) * zu + (ys - cy) * zv)
+    norm = np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(norm > 0, n / norm, np.array([0.0, 0.0, -1.0]))

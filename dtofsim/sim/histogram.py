@@ -58,11 +58,13 @@ def clean_histogram(returns: np.ndarray, profile: SensorProfile) -> np.ndarray:
     return sig
 
 
-def ambient_per_bin(mean_reflectance: np.ndarray, profile: SensorProfile) -> np.ndarray:
+def ambient_per_bin(mean_reflectance: np.ndarray, profile: SensorProfile, scale: float = 1.0) -> np.ndarray:
     """(Z,) ambient + dark counts per bin; ambient scales with the zone's mean reflectance
-    (the profile's value is for reflectance 0.5)."""
+    (the profile's value is for reflectance 0.5) and with the sequence's ambient multiplier
+    `scale` (dark counts do not)."""
     p = profile.photons
-    return p.ambient_per_bin * (np.asarray(mean_reflectance) / 0.5) + p.dark_per_bin
+    ambient = p.ambient_per_bin if scale == 1.0 else p.ambient_per_bin * scale
+    return ambient * (np.asarray(mean_reflectance) / 0.5) + p.dark_per_bin
 
 
 def poisson_counts(signal: np.ndarray, ambient: np.ndarray, rng: np.random.Generator,

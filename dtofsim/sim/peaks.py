@@ -19,7 +19,7 @@ if TYPE_CHECKING:
     from ..profile import SensorProfile
 
 
-__all__ = ["Peaks", "detect_peaks"]
+__all__ = ["Peaks", "detect_peaks", "detect_strongest"]
 
 
 @dataclass(frozen=True)
@@ -41,11 +41,11 @@ class Peaks:
         return np.isfinite(self.range_m[:, 0])
 
 
-def detect_peaks(counts: np.ndarray, profile: SensorProfile) -> Peaks:
-    """Detect up to `photons.max_targets` peaks in each row of a (Z, B) count histogram."""
-    hs, ph = profile.histogram, profile.photons
+def _filtered(counts: np.ndarray, profile: SensorProfile) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float]:
+    """(counts as float32, matched-filtered counts, strongest bin, ambient floor, gain, window):
+    the part of the detection every return needs."""
+    hs = profile.histogram
     z, b = counts.shape
-    k = ph.max_targets
     sigma_b = hs.pulse_sigma_m / hs.bin_m
     counts = counts.astype(np.float32, copy=False)
     filt = gaussian_filter1d(counts, max(sigma_b, 0.5), axis=1, mode="nearest", truncate=3.0)
@@ -66,6 +66,33 @@ def detect_peaks(counts: np.ndarray, profile: SensorProfile) -> Peaks:
     total = counts.sum(axis=1, dtype=np.float64)
     n_out = b - in_range.sum(axis=1)
     floor = np.where(n_out > 0, (total - inside) / np.maximum(n_out, 1), total / b)
+    return counts, filt, top1, floor, gain, window
+
+
+def detect_strongest(counts: np.ndarray, profile: SensorProfile) -> tuple[np.ndarray, np.ndarray]:
+    """((Z,) bool, (Z,) m): whether each zone has a return, and the centre of its strongest bin.
+
+    Exactly `detect_peaks(counts, profile).found` (the strongest candidate has the highest net
+    counts and SNR, so a zone has a return iff it passes), at the cost of the first candidate
+    only: what firmware.consecutive needs from the previous frame."""
+    ph = profile.photons
+    _, filt, top1, floor, gain, window = _filtered(counts, profile)
+    floor32 = floor.astype(np.float32)
+    net = (filt[np.arange(filt.shape[0]), top1] - floor32) * gain
+    with np.errstate(invalid="ignore", divide="ignore"):
+        snr = net / np.sqrt(np.maximum(net + floor32 * window, 1e-12))
+    found = (snr > ph.threshold_snr) & (net > ph.min_signal)
+    return found, (top1 + 0.5) * profile.histogram.bin_m
+
+
+def detect_peaks(counts: np.ndarray, profile: SensorProfile) -> Peaks:
+    """Detect up to `photons.max_targets` peaks in each row of a (Z, B) count histogram."""
+    hs, ph = profile.histogram, profile.photons
+    z, b = counts.shape
+    k = ph.max_targets
+    counts, filt, top1, floor, gain, window = _filtered(counts, profile)
+    eff_sigma = window / 4.0
+    rows = np.arange(z)
     floor32 = floor.astype(np.float32)[:, None]
     # Candidates: the strongest bin, then repeatedly the strongest bin at least one pulse width
     # away from those taken (non-maximum suppression by masking a small window: O(Z·K·window),
@@ -111,11 +138,12 @@ def detect_peaks(counts: np.ndarray, profile: SensorProfile) -> Peaks:
     sig = np.where(ok, sig, np.nan)
     sigma = np.where(ok, sigma, np.nan)
     snr = np.where(ok, snr_top, np.nan)
-    if ph.target_order == "strongest":
-        order = np.argsort(~ok, axis=1, kind="stable")  # keep strength order, suppressed last
-    else:
-        order = np.argsort(np.where(ok, rng_m, np.inf), axis=1, kind="stable")
-    rng_m, sig, sigma, snr = (np.take_along_axis(a, order, axis=1) for a in (rng_m, sig, sigma, snr))
+    if kk > 1:  # one candidate needs no ordering
+        if ph.target_order == "strongest":
+            order = np.argsort(~ok, axis=1, kind="stable")  # keep strength order, suppressed last
+        else:
+            order = np.argsort(np.where(ok, rng_m, np.inf), axis=1, kind="stable")
+        rng_m, sig, sigma, snr = (np.take_along_axis(a, order, axis=1) for a in (rng_m, sig, sigma, snr))
     if kk < k:
         pad = np.full((z, k - kk), np.nan)
         rng_m, sig, sigma, snr = (np.concatenate([a, pad], axis=1) for a in (rng_m, sig, sigma, snr))

@@ -17,15 +17,17 @@ from .. import labels as L
 from ..frame import Frame
 from ..materials import MATERIALS
 from ..profile import SensorProfile
+from .conditions import Conditions, apply_noise
 from .firmware import apply_validity
 from .geometry import ZoneRays, lookup_depth, normals_from_depth
 from .histogram import ambient_per_bin, clean_histogram, poisson_counts, splat_returns
 from .noise import active as noise_active
 from .noise import centroid_range_m, random_sigma_m, range_shift_m, shift_returns
-from .peaks import detect_peaks
+from .peaks import detect_peaks, detect_strongest
 from .state import ZoneState
 
-__all__ = ["ZoneSamples", "histogram_returns", "ideal_returns", "measure_from_transients", "rgb_reflectance", "sample_zones"]
+__all__ = ["ZoneSamples", "histogram_returns", "ideal_returns", "measure_from_transients", "previous_returns", "rgb_reflectance",
+           "sample_zones"]
 
 
 @dataclass(frozen=True)
@@ -44,9 +46,21 @@ def rgb_reflectance(rgb: np.ndarray) -> np.ndarray:
     A shaded image is not albedo, but its linear luminance orders dark and bright surfaces the
     way the sensor's photon counts do (DVSR uses mean RGB the same way).
     """
+    rgb = np.asarray(rgb)
+    if rgb.dtype == np.uint8:  # 256 values per channel: a table, the same formula
+        return _LUMINANCE[0][rgb[..., 0]] + _LUMINANCE[1][rgb[..., 1]] + _LUMINANCE[2][rgb[..., 2]]
     c = rgb.astype(np.float64) / 255.0
     lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
     return lin @ np.array([0.2126, 0.7152, 0.0722])
+
+
+def _luminance_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    c = np.arange(256, dtype=np.float64) / 255.0
+    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    return lin * 0.2126, lin * 0.7152, lin * 0.0722
+
+
+_LUMINANCE = _luminance_tables()
 
 
 def _edge_gain(profile: SensorProfile) -> np.ndarray:
@@ -99,39 +113,63 @@ def _empty_state(samples: ZoneSamples, profile: SensorProfile) -> ZoneState:
 
 
 def histogram_returns(samples: ZoneSamples, profile: SensorProfile, rng: np.random.Generator,
-                      keep_histogram: bool = True, noise_rng: np.random.Generator | None = None) -> ZoneState:
+                      keep_histogram: bool = True, noise_rng: np.random.Generator | None = None,
+                      conditions: Conditions | None = None, zone_cos: np.ndarray | None = None) -> ZoneState:
     """Sub-ray returns → (Z, B) expected histogram → Poisson counts → peaks → ZoneState.
 
     `noise_rng` draws the range noise and firmware re-tests (`dtofsim.sim.noise`,
-    `dtofsim.sim.firmware`); its own stream, so switching them never changes the photon counts."""
+    `dtofsim.sim.firmware`); its own stream, so switching them never changes the photon counts.
+    `conditions` are the sequence's (`dtofsim.sim.conditions`); `zone_cos` (Z,) the cosine of each
+    zone's centre ray to the sensor axis (how far a zone's range moves when the sensor does)."""
     hs = profile.histogram
     z, s = samples.range_m.shape
     zone = np.repeat(np.arange(z), s)
     returns = splat_returns(zone, samples.range_m.reshape(-1), samples.weight.reshape(-1), z, hs.bins, hs.bin_m)
-    return measure_returns(returns, samples, profile, rng, keep_histogram, noise_rng)
+    return measure_returns(returns, samples, profile, rng, keep_histogram, noise_rng, conditions, zone_cos)
+
+
+def previous_returns(returns: np.ndarray, motion_m: float, zone_cos: np.ndarray | None, bin_m: float) -> np.ndarray:
+    """(Z, B) returns of the previous frame, when the sensor stood `motion_m` further back along
+    its axis (> 0: it moves towards the scene): each zone's returns were farther by
+    motion·cos(zone angle) and weaker by the inverse square of that distance (docs/PHYSICS.md §14)."""
+    cos = np.ones(returns.shape[0]) if zone_cos is None else np.asarray(zone_cos, np.float64)
+    step = motion_m * cos
+    moved = shift_returns(returns, step, bin_m)
+    centres = (np.arange(returns.shape[1]) + 0.5) * bin_m
+    with np.errstate(divide="ignore", invalid="ignore"):
+        then = np.clip(centres[None, :] - step[:, None], 0.0, None) / centres[None, :]
+    return moved * then**2
 
 
 def measure_returns(returns: np.ndarray, samples: ZoneSamples, profile: SensorProfile,
                     rng: np.random.Generator, keep_histogram: bool = True,
-                    noise_rng: np.random.Generator | None = None) -> ZoneState:
+                    noise_rng: np.random.Generator | None = None, conditions: Conditions | None = None,
+                    zone_cos: np.ndarray | None = None) -> ZoneState:
     """Shared tail of both physics paths: `returns` is (Z, B) relative return energy per bin.
 
     Range noise (`[noise]`) shifts each zone's time axis before counting, so the peak, the
     reported range and the histogram agree; the firmware's validity rules (`[firmware]`) run
-    after peak detection and labelling."""
+    after peak detection and labelling. The sequence's `conditions` scale the photon budget and
+    the ambient, set the noise floor and bias, and move the previous frame's sensor."""
+    cond = None if conditions is None or conditions.nominal else conditions
     fin = np.isfinite(samples.reflectance)
     n_fin = fin.sum(axis=1)
     mean_refl = np.where(n_fin > 0, np.where(fin, samples.reflectance, 0.0).sum(axis=1) / np.maximum(n_fin, 1), 0.5)
     nrng = rng if noise_rng is None else noise_rng
+    if profile.zones.gain:  # the device's per-zone optical gain
+        returns = returns * np.asarray(profile.zones.gain, np.float64)[:, None]
+    if cond is not None and cond.signal_scale != 1.0:
+        returns = returns * cond.signal_scale
+    noisy = apply_noise(profile, cond)
     extra_sigma = None
-    if noise_active(profile):
+    if noise_active(noisy):
         hs = profile.histogram
         r_c = centroid_range_m(returns, hs.bin_m)
-        shift = np.where(np.isfinite(r_c), range_shift_m(profile, r_c, mean_refl, nrng), 0.0)
+        shift = np.where(np.isfinite(r_c), range_shift_m(noisy, r_c, mean_refl, nrng), 0.0)
         returns = shift_returns(returns, shift, hs.bin_m)
-        extra_sigma = random_sigma_m(profile.noise, r_c)
+        extra_sigma = random_sigma_m(noisy.noise, r_c)
     expected = clean_histogram(returns, profile)
-    amb = ambient_per_bin(mean_refl, profile)
+    amb = ambient_per_bin(mean_refl, profile, 1.0 if cond is None else cond.ambient_scale)
     counts = poisson_counts(expected, amb, rng, profile.photons.gaussian_above)
     peaks = detect_peaks(counts, profile)
     st = _empty_state(samples, profile)
@@ -146,12 +184,37 @@ def measure_returns(returns: np.ndarray, samples: ZoneSamples, profile: SensorPr
     st.valid = found.copy()
     st.histogram = counts.astype(np.float32) if keep_histogram else None
     _label_physics(st, profile)
-    prev_found = None
-    if profile.firmware.enabled and profile.firmware.consecutive:
-        # The previous frame: an independent count of the same expected histogram.
-        prev_found = detect_peaks(poisson_counts(expected, amb, nrng, profile.photons.gaussian_above), profile).found
-    apply_validity(st, profile, prev_found)
+    fw = profile.firmware
+    prev_found = prev_range = None
+    if fw.enabled and fw.consecutive:
+        prev_found, prev_range = _previous_frame(st.valid, expected, returns, amb, cond, zone_cos, profile, nrng)
+        if fw.frame_dropout > 0 and nrng.random() < fw.frame_dropout:  # the previous frame was dropped
+            prev_found = np.zeros_like(prev_found)
+    dropped = bool(fw.enabled and fw.frame_dropout > 0 and nrng.random() < fw.frame_dropout)
+    apply_validity(st, profile, prev_found, prev_range, dropped)
     return st
+
+
+def _previous_frame(need: np.ndarray, expected: np.ndarray, returns: np.ndarray, amb: np.ndarray,
+                    cond: Conditions | None, zone_cos: np.ndarray | None, profile: SensorProfile,
+                    rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """((Z,) bool, (Z,) m): whether the previous frame detected a target in each zone, and where
+    (its strongest bin): an independent count of the same scene, seen before the sensor moved by
+    the sequence's motion (the same expected histogram when it stands still). Only the zones in
+    `need` (those with a return the rule could reject) are counted; the others read False."""
+    z = expected.shape[0]
+    found = np.zeros(z, bool)
+    where = np.full(z, np.nan)
+    idx = np.nonzero(need)[0]
+    if idx.size == 0:
+        return found, where
+    before = expected
+    if cond is not None and cond.motion_m != 0.0:
+        before = clean_histogram(previous_returns(returns, cond.motion_m, zone_cos, profile.histogram.bin_m), profile)
+    f, r = detect_strongest(poisson_counts(before[idx], amb[idx], rng, profile.photons.gaussian_above), profile)
+    found[idx] = f
+    where[idx] = r
+    return found, where
 
 
 def _label_physics(st: ZoneState, profile: SensorProfile) -> None:
@@ -197,7 +260,8 @@ def ideal_returns(samples: ZoneSamples, profile: SensorProfile) -> ZoneState:
 
 def measure_from_transients(transients: np.ndarray, samples: ZoneSamples, profile: SensorProfile,
                             rng: np.random.Generator, keep_histogram: bool = True,
-                            noise_rng: np.random.Generator | None = None) -> ZoneState:
+                            noise_rng: np.random.Generator | None = None, conditions: Conditions | None = None,
+                            zone_cos: np.ndarray | None = None) -> ZoneState:
     """Transient path: `transients` (rows, cols, bins) relative return energy per sensor bin,
     rendered with multipath (mitransient; `dtofsim.renderers.transient.zone_transients`)."""
     t = np.asarray(transients, np.float64)
@@ -206,4 +270,4 @@ def measure_from_transients(transients: np.ndarray, samples: ZoneSamples, profil
         raise ValueError(f"transients: expected shape {want} (rows, cols, bins), got {t.shape}")
     if not np.isfinite(t).all() or (t < 0).any():
         raise ValueError("transients: values must be finite and non-negative")
-    return measure_returns(t.reshape(-1, want[2]), samples, profile, rng, keep_histogram, noise_rng)
+    return measure_returns(t.reshape(-1, want[2]), samples, profile, rng, keep_histogram, noise_rng, conditions, zone_cos)

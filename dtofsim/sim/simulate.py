@@ -21,6 +21,7 @@ from ..measurement import Measurement
 from ..profile import SensorProfile, load_profile
 from .baselines import BASELINES
 from .components.base import Stage, build_component
+from .conditions import Conditions, draw_conditions
 from .firmware import describe_firmware, to_reported
 from .geometry import ZoneRays, project, rotation_matrix, zone_rays
 from .noise import describe_noise
@@ -32,7 +33,8 @@ __all__ = ["PRESETS", "Preset", "describe", "resolve", "simulate"]
 
 STREAMS = {"physics": 0, "od": 1, "sr": 2, "ce": 3, "ra": 4, "baseline": 5, "noise": 6}
 """Stage → child index of the sample's SeedSequence. Fixed numbers, not registry positions: a
-stage's draws must not change when another component is added."""
+stage's draws must not change when another component is added. (7: the sequence's conditions,
+a child of SeedSequence([seed, sequence]), `dtofsim.sim.conditions.CONDITIONS_STREAM`.)"""
 
 
 class _Streams:
@@ -74,7 +76,7 @@ def _plan(profile: SensorProfile, preset: str, components: frozenset[str] | None
 def simulate(frame: Frame, profile: SensorProfile | str, seed: int = 0, preset: str = "depthor++",
              components: Iterable[str] | None = None, *, sample_id: int = 0,
              keep_histogram: bool = True, physics: str = "gt",
-             transients: np.ndarray | None = None) -> Measurement:
+             transients: np.ndarray | None = None, conditions: Conditions | None = None) -> Measurement:
     """Simulate one dToF frame.
 
     Args:
@@ -91,6 +93,11 @@ def simulate(frame: Frame, profile: SensorProfile | str, seed: int = 0, preset: 
         transients: (rows, cols, bins) relative return energy per sensor bin, for
             physics="transient"; render them with `dtofsim.renderers.zone_transients(scene,
             profile, ...)` (the simulator itself never renders).
+        conditions: the sequence's conditions (photon budget and ambient multipliers, noise
+            floor, bias, motion since the previous frame); by default drawn from the profile's
+            `[conditions]` for the sequence `sample_id // conditions.sequence_length`
+            (`dtofsim.sim.conditions`). The physics presets use them; `ideal` and the baseline
+            presets do not.
     """
     if not isinstance(frame, Frame):
         raise TypeError(f"frame: expected a dtofsim.Frame, got {type(frame).__name__}")
@@ -117,13 +124,18 @@ def simulate(frame: Frame, profile: SensorProfile | str, seed: int = 0, preset: 
         ray_kwargs.update(c.perturb_rays(ctx, rngs[c.name]))
     rays = zone_rays(prof, samples=1 if base.base == "ideal" else None, **ray_kwargs) if ray_kwargs else nominal
     samples = sample_zones(frame, prof, rays, rotation, translation)
+    cond = None
     if base.base == "ideal":
         state = ideal_returns(samples, prof)
-    elif transients is not None:
-        ctx.physics_multipath = True
-        state = measure_from_transients(transients, samples, prof, rngs["physics"], keep_histogram, rngs["noise"])
     else:
-        state = histogram_returns(samples, prof, rngs["physics"], keep_histogram, rngs["noise"])
+        cond = conditions if conditions is not None else draw_conditions(prof, seed, sample_id)
+        zone_cos = _zone_cos(prof, nominal)
+        if transients is not None:
+            ctx.physics_multipath = True
+            state = measure_from_transients(transients, samples, prof, rngs["physics"], keep_histogram, rngs["noise"],
+                                            cond, zone_cos)
+        else:
+            state = histogram_returns(samples, prof, rngs["physics"], keep_histogram, rngs["noise"], cond, zone_cos)
     proj_rot, proj_t = rotation, translation
     for c in stages:
         pert = c.perturb_extrinsics(ctx, rngs[c.name])
@@ -137,12 +149,19 @@ def simulate(frame: Frame, profile: SensorProfile | str, seed: int = 0, preset: 
         if c.stage is Stage.PROJECTED:
             c.apply(state, ctx, rngs[c.name])
     to_reported(state, ctx)
-    return _to_measurement(state, prof, frame, config)
+    m = _to_measurement(state, prof, frame, config)
+    m.conditions = None if cond is None else cond.resolved(prof)
+    return m
 
 
 @lru_cache(maxsize=32)
 def _nominal_rays(profile: SensorProfile, samples: int | None) -> ZoneRays:
     return zone_rays(profile, samples=samples)
+
+
+def _zone_cos(profile: SensorProfile, rays: ZoneRays) -> np.ndarray:
+    """(Z,) cosine of each nominal zone centre ray to the sensor axis."""
+    return np.abs(rays.centre.reshape(-1, 3)[:, 2])
 
 
 def _project(state: ZoneState, ctx: SimContext, rotation: np.ndarray, translation: np.ndarray) -> None:
