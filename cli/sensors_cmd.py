@@ -7,6 +7,8 @@ from collections.abc import Sequence
 
 import click
 
+from dtofsim.fit.logs import FORMATS as LOG_FORMATS
+from dtofsim.fit.logs import LogError, read_log
 from dtofsim.profile import ProfileError, field_table, list_profiles, load_profile
 
 from .options import library_error
@@ -65,55 +67,108 @@ def check(path: str) -> None:
 @sensors.command("fit")
 @click.argument("captures", nargs=-1, required=True, type=click.Path(exists=True))
 @click.option("--base", "base_name", required=True, help="Profile to start from (shipped name or .toml path); its "
-              "geometry, histogram and firmware rules are kept, its photon budget and [noise] are fitted.")
+              "geometry, histogram and firmware rules are kept, its photon budget, [noise] and [conditions] are fitted.")
 @click.option("--out", "out_path", required=True, type=click.Path(dir_okay=False),
               help="Write the fitted profile here (TOML, with a provenance comment); written atomically.")
-@click.option("--format", "fmt", type=click.Choice(["eth-matrix-tof", "zju-l5", "csv"]), default=None,
+@click.option("--format", "fmt", type=click.Choice(list(LOG_FORMATS)), default=None,
               help="Capture format: an ETH Matrix-ToF flight folder, ZJU-L5 .h5 frames, or a plain .csv/.npz "
               "table (README, 'A new sensor'); guessed from the first capture when omitted.")
 @click.option("--target-reflectance", type=click.FloatRange(0.0, 1.0, min_open=True), default=0.45, show_default=True,
               help="Reflectance of the target in the captures (ETH wooden panel ≈ 0.45); sets the photon budget.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
-              help="Also write a PNG of valid fraction, σ and bias against range, real and simulated.")
+              help="Also write a PNG of valid fraction, σ and bias against range, real and simulated (pooled).")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None,
-              help="Also write the fitted values and per-bin statistics (real and simulated) as JSON.")
+              help="Also write the fitted values, conditions and per-bin statistics (real and simulated) as JSON.")
 @click.option("--min-frames", type=click.IntRange(1), default=5, show_default=True,
-              help="A range bin is fitted only with at least this many real frames (and 20 records).")
+              help="A range bin of a capture is fitted only with at least this many real frames (and 20 records).")
 @click.option("--zone-offsets/--no-zone-offsets", default=False, show_default=True,
               help="Write the spread of per-zone offsets as the fixed noise.zone_offset_m (else it stays in the "
               "random floor); the offsets themselves go to --json either way.")
+@click.option("--zone-gains/--no-zone-gains", default=True, show_default=True,
+              help="Fit each captured zone's own photon budget and write their ratios as zones.gain (the device's "
+              "per-zone optical gain).")
+@click.option("--cv", is_flag=True, default=False,
+              help="Also validate leave-one-capture-out: fit on the other captures, predict the one left out, print "
+              "the same table per capture and the share of bins (≥ 10 real frames) within ±0.15 valid and σ ×1.5.")
+@click.option("--cv-min-frames", type=click.IntRange(1), default=10, show_default=True,
+              help="With --cv: a bin of a held-out capture is judged when it has at least this many real frames.")
+@click.option("--repeats", type=click.IntRange(1, 64), default=8, show_default=True,
+              help="Simulated replays of each capture for the tables (each one sequence with its own conditions).")
 def fit(captures: tuple[str, ...], base_name: str, out_path: str, fmt: str | None, target_reflectance: float,
-        report_path: str | None, json_path: str | None, min_frames: int, zone_offsets: bool) -> None:
-    """Fit a profile to real CAPTURES with a reference range, then compare real and simulated.
+        report_path: str | None, json_path: str | None, min_frames: int, zone_offsets: bool, zone_gains: bool,
+        cv: bool, cv_min_frames: int, repeats: int) -> None:
+    """Fit a profile to real CAPTURES with a reference range jointly, then compare real and simulated.
 
-    Per 0.5 m bin of reference range: valid fraction, robust σ, bias and the share of valid but
-    wrong returns (reported apart: anomalies, not noise). The fitted profile is simulated at the
-    same ranges and the table printed; --report and --json save the comparison.
+    Every capture is replayed in the simulator as its sensor saw it (the ETH panel on its floor with
+    the drone's pose; a plane at the reference otherwise). Per capture and 0.5 m bin of reference
+    range: valid fraction, robust σ, bias, the share of valid but wrong returns (reported apart:
+    anomalies, not noise) and of ST status 10. The photon budget and [noise] are fitted to all
+    captures at once, the spread between captures becomes [conditions] (drawn once per sequence);
+    the tables show the fitted profile's predictions per capture and pooled. --cv adds the
+    leave-one-capture-out tables, the figure that says whether the profile generalises.
     """
-    import json
-
-    from dtofsim.atomic import atomic_write_text
-    from dtofsim.fit.fit import fit_profile
-    from dtofsim.fit.logs import LogError, read_log
-    from dtofsim.fit.report import comparison_table, write_figure
-
     base = _load(base_name)
     try:
         log = read_log(list(captures), fmt, base.rows, base.cols)
-        res = fit_profile(log, base, target_reflectance=target_reflectance, min_frames=min_frames,
-                          fit_zone_offsets=zone_offsets)
+        _fit_zone_log(log, base, out_path, target_reflectance, report_path, json_path, min_frames,
+                      {"fit_zone_offsets": zone_offsets, "fit_zone_gains": zone_gains}, cv, cv_min_frames, repeats)
     except LogError as exc:
         raise library_error(exc, {"fmt": "--format"}) from None
+
+
+def _fit_zone_log(log, base, out_path: str, target_reflectance: float, report_path: str | None,
+                  json_path: str | None, min_frames: int, options: dict[str, bool], cv: bool, cv_min_frames: int,
+                  repeats: int) -> None:
+    """`sensors fit` for captures read as zone logs with a reference (`dtofsim.fit.logs`)."""
+    import json
+
+    from dtofsim.atomic import atomic_write_text
+    from dtofsim.fit.crossval import cross_validate, judge
+    from dtofsim.fit.fit import fit_profile
+    from dtofsim.fit.report import comparison_table, write_figure
+
+    res = fit_profile(log, base, target_reflectance=target_reflectance, min_frames=min_frames,
+                      report_repeats=repeats, **options)
     atomic_write_text(out_path, res.toml_text)
-    lag = f"; clock lag {res.lag_ms:.0f} ms" if res.lag_ms is not None else ""
-    click.echo(f"read {log.source}: {log.note}{lag}")
-    click.echo("fitted: " + ", ".join(f"{k} = {v:.4g}" for k, v in res.fitted.items()))
+    for note, name in zip(log.note.split("; ") if len(log.capture_names) > 1 else [log.note], log.capture_names,
+                          strict=False):
+        click.echo(f"read {name}: {note}")
+    click.echo("fitted (all captures jointly): " + ", ".join(f"{k} = {v:.4g}" for k, v in res.fitted.items()))
+    if res.conditions:
+        click.echo("conditions (between captures, drawn per sequence): "
+                   + ", ".join(f"{k} = {v}" for k, v in res.conditions.items()))
+    for row in res.status10:
+        click.echo(f"status 10 with a {row['previous']} in the previous frame, motion {row['motion_m'][0]:g}–"
+                   f"{row['motion_m'][1]:g} m/frame: {row['status10_fraction']:.3f} of {row['records']} records")
     click.echo(f"valid-but-wrong returns: {res.wrong_fraction:.3f} of valid (anomalies; they calibrate realism.ra)")
+    if len(res.captures) > 1:
+        for c in res.captures:
+            own = ", ".join(f"{k} = {v:.4g}" for k, v in c.own.items())
+            click.echo(f"\n{c.name}" + (f" (own fit: {own})" if own else ""))
+            click.echo(comparison_table(c.real, c.sim), nl=False)
+        click.echo("\npooled over all captures")
     click.echo(comparison_table(res.real, res.sim), nl=False)
     click.echo(f"wrote {out_path}")
+    out = res.as_dict()
+    if cv:
+        val = cross_validate(log, base, repeats=repeats, min_frames_judged=cv_min_frames,
+                             target_reflectance=target_reflectance, min_frames=min_frames, **options)
+        click.echo("\nleave-one-capture-out: fit on the others, predict the one left out")
+        for h in val.held_out:
+            marks = []
+            for r, p in zip(h.real, h.pred, strict=True):
+                v = judge(r, p, **val.criteria)
+                marks.append("" if v is None else ("ok" if v["ok"] else "MISSED"))
+            click.echo(f"\n{h.name}")
+            click.echo(comparison_table(h.real, h.pred, marks), nl=False)
+        ok, n = val.score()
+        crit = val.criteria
+        click.echo(f"\n{ok} of {n} capture-bins (≥ {crit['min_frames']:g} real frames) within ±{crit['valid_tol']:g} "
+                   f"valid fraction and σ ×{crit['sigma_ratio']:g}" + (f" ({100 * ok / n:.0f} %)" if n else ""))
+        out["cross_validation"] = val.as_dict()
     if report_path:
         write_figure(res.real, res.sim, report_path, title=f"{base.name} fitted to {log.source}")
         click.echo(f"wrote {report_path}")
     if json_path:
-        atomic_write_text(json_path, json.dumps(res.as_dict(), indent=1, default=float) + "\n")
+        atomic_write_text(json_path, json.dumps(out, indent=1, default=float) + "\n")
         click.echo(f"wrote {json_path}")

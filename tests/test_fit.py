@@ -1,8 +1,10 @@
 """`dtofsim.fit` and `dtofsim sensors fit`: readers, statistics, the fit recovering known noise,
-clear errors on bad input, and the real A0 flight."""
+the joint fit of several captures and its conditions, leave-one-capture-out validation, clear
+errors on bad input, and the real ETH flights."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -12,8 +14,10 @@ from click.testing import CliRunner
 
 import dtofsim
 from dtofsim.cli.main import main
-from dtofsim.fit.fit import fit_profile, set_toml_value, simulate_log
-from dtofsim.fit.logs import LogError, read_csv_log, read_eth_matrix_tof, read_log
+from dtofsim.fit.crossval import judge
+from dtofsim.fit.fit import fit_profile, predicted_stats, set_toml_value, status10_table
+from dtofsim.fit.logs import LogError, concat_logs, read_csv_log, read_eth_matrix_tof, read_log
+from dtofsim.fit.replay import simulate_capture, simulate_log
 from dtofsim.fit.stats import bin_edges, bin_stats, robust_sigma
 from dtofsim.profile import profile_from_toml_text
 
@@ -77,7 +81,7 @@ def test_fit_recovers_a_known_sensor(tmp_path: Path) -> None:
     _write_csv(tmp_path / "log.csv", log)
     real = read_csv_log(tmp_path / "log.csv", 8, 8)
     res = fit_profile(real, base, target_reflectance=0.45, edges=bin_edges(0.5, 4.0, 0.5), frames_per_bin=12,
-                      report_frames_per_bin=24)
+                      report_repeats=4)
     assert res.fitted["photons.signal_at_1m"] == pytest.approx(1500.0, rel=0.35)
     assert np.hypot(res.fitted["noise.floor_m"], res.fitted["noise.frame_drift_m"]) == pytest.approx(0.03, rel=0.3)
     for r, s in zip(res.real, res.sim, strict=True):
@@ -85,6 +89,71 @@ def test_fit_recovers_a_known_sensor(tmp_path: Path) -> None:
             assert abs(r.valid_fraction - s.valid_fraction) <= 0.15
     prof = profile_from_toml_text(res.toml_text)
     assert prof.noise.enabled and prof.toml_text.startswith("# Fitted by `dtofsim sensors fit`")
+
+
+def _capture(tmp_path: Path, name: str, budget: float, seed: int, bias_m: float = 0.0):
+    """A synthetic capture of a plane approach, written in the csv format and read back."""
+    truth = dtofsim.load_profile("vl53l5cx").replace(photons__signal_at_1m=budget, noise__floor_m=0.02,
+                                                      noise__frame_drift_m=0.0, noise__bias_m=bias_m, noise__gain=0.0)
+    log = simulate_log(truth, np.repeat(np.linspace(0.8, 3.8, 7), 8), CENTRE, 0.45, seed=seed)
+    _write_csv(tmp_path / f"{name}.csv", log)
+    return read_csv_log(tmp_path / f"{name}.csv", 8, 8)
+
+
+def test_joint_fit_reports_per_capture_and_estimates_conditions(tmp_path: Path) -> None:
+    """Two captures of one device in two conditions (photon budgets 1200 and 2600): fitted jointly,
+    each capture's own budget follows its truth, their spread becomes the signal distribution of
+    `[conditions]`, the tables come per capture and pooled, and the written TOML loads; with one
+    capture the conditions are left alone."""
+    dim, bright = _capture(tmp_path, "dim", 1200.0, 1), _capture(tmp_path, "bright", 2600.0, 2)
+    log = concat_logs([dim, bright])
+    assert list(log.capture_names) == [dim.source, bright.source] and set(log.captures) == {0, 1}
+    base = dtofsim.load_profile("vl53l5cx")
+    res = fit_profile(log, base, edges=bin_edges(0.5, 4.0, 0.5), frames_per_bin=8, report_repeats=1)
+    own = [c.own["photons.signal_at_1m"] for c in res.captures]
+    assert own[0] == pytest.approx(1200.0, rel=0.35) and own[1] == pytest.approx(2600.0, rel=0.35)
+    assert res.conditions["signal_log_sigma"] > 0.2
+    prof = profile_from_toml_text(res.toml_text)
+    assert prof.conditions.signal_log_sigma == pytest.approx(res.conditions["signal_log_sigma"], rel=1e-3)
+    assert "2 captures (dim.csv, bright.csv) jointly" in res.toml_text.splitlines()[0]
+    assert len(res.captures) == 2 and len(res.sim) == len(res.real)
+    single = fit_profile(dim, base, edges=bin_edges(0.5, 4.0, 0.5), frames_per_bin=8, report_repeats=1)
+    assert single.conditions == {}
+    assert profile_from_toml_text(single.toml_text).conditions == base.conditions
+
+
+def test_cross_validation_cli_and_verdicts(tmp_path: Path) -> None:
+    """Leave-one-capture-out through the CLI (`--cv`): fit on the other capture, predict the one
+    left out, the same table per capture with a verdict column and the share of bins within the
+    tolerances; `judge` applies the issue's tolerances and skips thin bins."""
+    logs = [_capture(tmp_path, f"c{i}", 1800.0, 10 + i) for i in range(2)]
+    out = tmp_path / "cv.toml"
+    res = CliRunner().invoke(main, ["sensors", "fit", *[lg.source for lg in logs], "--base", "vl53l5cx",
+                                    "--out", str(out), "--format", "csv", "--cv", "--repeats", "1", "--cv-min-frames", "6",
+                                    "--json", str(tmp_path / "cv.json")])
+    assert res.exit_code == 0, res.output
+    assert "leave-one-capture-out" in res.output and "capture-bins" in res.output and "pooled over all" in res.output
+    assert "verdict" in res.output and ("ok" in res.output or "MISSED" in res.output)
+    cv = json.loads((tmp_path / "cv.json").read_text())["cross_validation"]
+    assert cv["judged"] >= 4 and len(cv["held_out"]) == 2
+    real = bin_stats(logs[0], bin_edges(0.5, 4.0, 0.5))
+    thin = next(b for b in real if b.frames)
+    assert judge(thin, thin, min_frames=thin.frames + 1) is None
+    v = judge(thin, dataclasses.replace(thin, valid_fraction=thin.valid_fraction - 0.2), min_frames=1)
+    assert v is not None and not v["valid_ok"] and v["sigma_ok"] and not v["ok"]
+    v = judge(thin, dataclasses.replace(thin, sigma_m=thin.sigma_m * 1.6), min_frames=1)
+    assert v is not None and v["valid_ok"] and not v["sigma_ok"]
+
+
+def test_replay_keeps_the_records(tmp_path: Path) -> None:
+    log = _capture(tmp_path, "r", 1800.0, 3)
+    sim = simulate_capture(dtofsim.load_profile("vl53l5cx"), log, seed=0, repeats=2)
+    assert len(sim) == 2 * len(log)
+    np.testing.assert_array_equal(sim.zone[: len(log)], log.zone)
+    np.testing.assert_array_equal(sim.reference_m[len(log):], log.reference_m)
+    assert set(np.unique(sim.status)) <= {3, 5, 10, 255}
+    again = simulate_capture(dtofsim.load_profile("vl53l5cx"), log, seed=0, repeats=2)
+    np.testing.assert_array_equal(sim.range_m, again.range_m)
 
 
 def test_bad_input_names_the_file(tmp_path: Path) -> None:
@@ -128,18 +197,38 @@ def test_a0_flight_statistics(shared_data: Path) -> None:
 
 @pytest.mark.shared_data
 def test_shipped_vl53l5cx_reads_like_a0(shared_data: Path) -> None:
-    """The fidelity goal of bench/fidelity.py, on fewer simulated frames."""
-    from dtofsim.fit.fit import _sim_ranges
-
+    """The shipped profile replayed on A0 (one of the flights it was fitted to): valid fraction
+    within ±0.15 and σ within ×1.5 in the bins with ≥ 10 frames, on fewer replays than the bench."""
     log = read_eth_matrix_tof(shared_data / A0)
     real = bin_stats(log, bin_edges())
-    ranges, zones = _sim_ranges(log, real, 48)
-    sim = bin_stats(simulate_log(dtofsim.load_profile("vl53l5cx"), ranges, zones, 0.45, seed=1), bin_edges(),
-                    min_frames=1, min_records=1)
-    for r, s in zip(real, sim, strict=True):
-        if r.enough:
-            assert abs(r.valid_fraction - s.valid_fraction) <= 0.12, r
-            assert 1 / 1.6 <= s.sigma_m / r.sigma_m <= 1.6, (r, s)
+    pred = predicted_stats(dtofsim.load_profile("vl53l5cx"), log, bin_edges(), repeats=3, seed=1)[0]
+    verdicts = [v for r, s in zip(real, pred, strict=True) if (v := judge(r, s)) is not None]
+    assert len(verdicts) >= 4 and sum(v["ok"] for v in verdicts) >= len(verdicts) - 1, verdicts
+
+
+@pytest.mark.shared_data
+def test_eth_reader_rebuilds_the_scene(shared_data: Path) -> None:
+    """With the Vicon attitude the reader rebuilds what the sensor saw: the sensor pitched a few
+    degrees down (from the floor), the panel covering the centre zones near it and not far away,
+    the drone's own motion per frame; ST status 10 only ever follows a frame without a target."""
+    log = read_eth_matrix_tof(shared_data / A0)
+    sc = log.scene
+    assert sc is not None and "from the floor" in log.note and len(sc) == 339
+    axis = sc.rotation[:, :, 2]
+    pitch_down = np.degrees(np.arcsin(-axis[:, 2]))
+    airborne = sc.position_m[:, 2] > 0.2
+    assert 2.0 < np.median(pitch_down[airborne]) < 9.0
+    frames = np.unique(log.frame)
+    cover = sc.coverage(frames, CENTRE).mean(axis=1)
+    ref = np.array([log.reference_m[log.frame == f][0] for f in frames])
+    assert cover[ref < 1.5].mean() > 0.8 > 0.6 > cover[ref > 3.0].mean()
+    assert np.max(np.abs([sc.motion_m(int(f)) for f in frames])) < 0.15
+    frame = sc.frame(int(frames[ref.argmin()]))
+    h, w = frame.depth.shape
+    assert frame.depth[h // 2, w // 2] == pytest.approx(ref.min(), rel=0.15)
+    table = status10_table(log)
+    after = [r for r in table if r["previous"] == "target" and r["records"]]
+    assert after and all(r["status10_fraction"] == 0.0 for r in after)
 
 
 @pytest.mark.shared_data

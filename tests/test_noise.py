@@ -8,7 +8,7 @@ import numpy as np
 
 import dtofsim
 from dtofsim import labels as L
-from dtofsim.fit.fit import plane_frame
+from dtofsim.fit.replay import plane_frame
 from dtofsim.sim.geometry import zone_rays
 
 BASE = dtofsim.load_profile("vl53l5cx").replace(noise__enabled=False, firmware__enabled=False)

@@ -1,19 +1,33 @@
-"""Fit a sensor profile's photon budget and range noise to a real zone log (`dtofsim sensors fit`).
+"""Fit a sensor profile to real captures, jointly (`dtofsim sensors fit CAPTURE...`).
 
-Fit the physics, not the file: the log's per-bin statistics (`dtofsim.fit.stats`) are matched by
-a handful of physical parameters, each meaningful on any other capture of the same device:
+Fit the physics, not the files: the captures' per-bin statistics (`dtofsim.fit.stats`, per
+capture and 0.5 m bin of reference range: a *cell*) are matched by a handful of physical
+parameters, each meaningful on any other capture of the same device. Every capture is replayed in
+the simulator frame by frame as its sensor saw it (`dtofsim.fit.replay`: the ETH panel on its
+floor with the drone's pose, or a plane at the reference), so what the scene did (a panel that
+no longer fills the zones, a tilted drone, the reference's timing error) is not fitted as sensor:
 
-1. `photons.signal_at_1m` (the photon budget) so that simulated planes of the target's
-   reflectance at the log's reference ranges are valid as often as the device was: the dropout
-   with range then follows from Poisson counting, ambient and the firmware rules of the base.
-2. `noise.floor_m` and `noise.growth`: the real robust σ² per bin, less the simulated shot-noise
-   σ², less the per-zone and per-frame parts, fitted as floor² + (growth·range)² (non-negative
-   least squares).
-3. `noise.bias_m` and `noise.gain`: the median residual per bin, less the simulator's own, fitted
-   as bias + gain·range; `noise.zone_offset_m` from the spread of per-zone medians and
-   `noise.frame_drift_m` from the part of the residual that all zones of a frame share.
+1. `photons.signal_at_1m` (the photon budget, for targets of `target_reflectance`) so that the
+   replays are valid as often as the device was, over all cells with enough frames;
+   then, with several zones selected, each zone's own budget: their ratios are the device's
+   per-zone optical gains (`zones.gain`; the five ETH flights agree on them);
+2. `noise.bias_m` and `noise.gain`: the median residual per cell less the replay's own (the
+   geometry's), fitted as bias + gain·range;
+0. `firmware.frame_dropout`: frames the device dropped whole where the replay surely sees the
+   target (`frame_dropout_rate`);
+3. `noise.frame_drift_m`: the per-frame shared residual beyond the replay's (which holds the
+   reference's timing error); `noise.zone_offset_m` from the spread of per-zone medians;
+4. `noise.floor_m` and `noise.growth`: the real robust σ² per cell less the replay's (shot noise,
+   tilt, timing), less drift and zone parts, as floor² + (growth·range)² (non-negative least
+   squares, one equation per cell);
+5. `[conditions]`: each capture alone gives its own budget, floor and bias; their spread between
+   captures, less the spread that the captures' finite frames alone would give, is the width of
+   the distributions drawn once per sequence (docs/PROFILES.md §1.11); the range of the captures'
+   own motion per frame is `conditions.motion_m`.
 
 Valid-but-wrong returns are counted apart (they calibrate `ra`, not the noise) and reported.
+ST's status 10 is analysed against the flights' motion per frame (`status10_table`).
+Leave-one-capture-out validation is `dtofsim.fit.crossval`.
 """
 
 from __future__ import annotations
@@ -21,96 +35,64 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..frame import Frame, intrinsics_matrix
 from ..profile import SensorProfile, profile_from_toml_text
 from .logs import LogError, ZoneLog
+from .replay import plane_frame, replay_span, simulate_capture
 from .stats import BinStats, bin_edges, bin_stats, robust_sigma, wrong_mask, zone_offsets
 
-__all__ = ["FitResult", "fit_profile", "plane_frame", "set_toml_value", "simulate_log"]
+__all__ = ["CaptureFit", "FitResult", "fit_profile", "frame_dropout_rate", "plane_frame", "predicted_stats",
+           "set_toml_value", "status10_table"]
 
 
-def plane_frame(planar_m: float, reflectance: float, profile: SensorProfile, width: int = 96) -> Frame:
-    """A fronto-parallel Lambertian plane at planar depth `planar_m` filling the RGB camera."""
-    cam = profile.camera
-    height = max(8, int(round(width * cam.height / cam.width)))
-    fx = 0.5 * width / math.tan(math.radians(cam.hfov_deg) / 2)
-    k = intrinsics_matrix(fx, fx, (width - 1) / 2, (height - 1) / 2)
-    grey = int(round(255 * min(max(reflectance, 0.0), 1.0)))
-    normals = np.zeros((height, width, 3), np.float32)
-    normals[..., 2] = -1.0
-    return Frame(rgb=np.full((height, width, 3), grey, np.uint8), depth=np.full((height, width), planar_m, np.float32),
-                 intrinsics=k, albedo=np.full((height, width), reflectance, np.float32), normals=normals,
-                 source=f"plane {planar_m:.3f} m ρ={reflectance:g}")
+# ------------------------------------------------------------------------------------------
+# statistics per capture
+# ------------------------------------------------------------------------------------------
 
 
-def _zone_cos(profile: SensorProfile) -> np.ndarray:
-    from ..sim.geometry import zone_rays
-
-    return np.abs(zone_rays(profile, samples=1).centre.reshape(-1, 3)[:, 2])
-
-
-def simulate_log(profile: SensorProfile, ranges_m: np.ndarray, zones: np.ndarray, reflectance: float,
-                 seed: int = 0) -> ZoneLog:
-    """Simulate one `physical` frame of a plane at each planar distance in `ranges_m` and keep
-    the records of `zones`: a `ZoneLog` in the same form as a real one (reference in the device's
-    convention: the plane's perpendicular distance, or its radial distance per zone)."""
-    from ..sim.simulate import simulate
-
-    zones = np.asarray(zones, np.int64)
-    cos = _zone_cos(profile)
-    # The sensor sits at extrinsics.translation_m in the camera frame: its perpendicular distance
-    # to the plane is the planar depth less the sensor's forward offset.
-    dz = float(profile.extrinsics.translation_m[2])
-    recs: dict[str, list[np.ndarray]] = {k: [] for k in ("frame", "zone", "range", "valid", "ref")}
-    for i, d in enumerate(np.asarray(ranges_m, np.float64)):
-        m = simulate(plane_frame(float(d) + dz, reflectance, profile), profile, seed=seed, preset="physical",
-                     sample_id=i, keep_histogram=False)
-        rng_flat = m.range.reshape(-1).astype(np.float64)
-        perp = float(d)
-        ref = np.full(zones.size, perp) if profile.range.reports == "perpendicular" else perp / cos[zones]
-        recs["frame"].append(np.full(zones.size, i))
-        recs["zone"].append(zones)
-        recs["range"].append(rng_flat[zones])
-        recs["valid"].append(m.valid.reshape(-1)[zones])
-        recs["ref"].append(ref)
-    a = {k: np.concatenate(v) if v else np.zeros(0) for k, v in recs.items()}
-    n = a["frame"].size
-    return ZoneLog(source=f"simulated {profile.name}", rows=profile.rows, cols=profile.cols,
-                   frame=a["frame"].astype(np.int64), zone=a["zone"].astype(np.int64), range_m=a["range"],
-                   valid=a["valid"].astype(bool), status=np.full(n, -1), reference_m=a["ref"],
-                   reflectance=np.full(n, reflectance))
+def _per_capture(log: ZoneLog, edges: np.ndarray, **kw: Any) -> list[list[BinStats]]:
+    """bin_stats of each capture (index = capture)."""
+    cap = log.captures
+    return [bin_stats(log.subset(cap == c), edges, **kw) for c in range(len(log.capture_names))]
 
 
-def _sim_ranges(log: ZoneLog, real: list[BinStats], per_bin: int) -> tuple[np.ndarray, np.ndarray]:
-    """The reference ranges to simulate: `per_bin` per usable bin, evenly spaced through the
-    bin's real frames (each used repeatedly where the bin has fewer; deterministic, and every
-    simulated frame has its own seed), and the zone set of the log."""
-    frame_ref: dict[int, float] = {}
-    for f, r in zip(log.frame, log.reference_m, strict=True):
-        frame_ref.setdefault(int(f), float(r))
-    fr = np.array(sorted(frame_ref))
-    refs = np.array([frame_ref[f] for f in fr])
+def predicted_stats(profile: SensorProfile, log: ZoneLog, edges: np.ndarray, *, repeats: int = 8, seed: int = 0,
+                    target_reflectance: float = 0.45, conditions: Any = "draw", **kw: Any) -> list[list[BinStats]]:
+    """What `profile` predicts for each capture of `log`: the capture replayed `repeats` times,
+    each replay one sequence with its own draw of the conditions; per bin the mean over replays of
+    the valid fraction, wrong share, σ and bias (each replay is one realisation, as the capture
+    is: σ is taken within a replay, never across replays with different biases)."""
+    sim = simulate_capture(profile, log, seed=seed, repeats=repeats, conditions=conditions,
+                           target_reflectance=target_reflectance)
+    rep = sim.frame // replay_span(log)
+    per_rep = [_per_capture(sim.subset(rep == k), edges, min_frames=1, min_records=1, **kw) for k in range(repeats)]
     out = []
-    for b in real:
-        if not b.enough:
-            continue
-        inb = np.sort(refs[(refs >= b.lo_m) & (refs < b.hi_m)])
-        if inb.size:
-            inb = inb[np.linspace(0, inb.size - 1, per_bin).round().astype(int)]
-        out.append(inb)
-    zones = np.unique(log.zone)
-    return (np.concatenate(out) if out else np.zeros(0)), zones
+    for c in range(len(log.capture_names)):
+        rows = []
+        for b in range(len(edges) - 1):
+            reps = [per_rep[k][c][b] for k in range(repeats)]
+            rows.append(_mean_stats(reps))
+        out.append(rows)
+    return out
 
 
-def _sim_stats(profile: SensorProfile, ranges: np.ndarray, zones: np.ndarray, reflectance: float,
-               edges: np.ndarray, seed: int) -> tuple[list[BinStats], ZoneLog]:
-    sim = simulate_log(profile, ranges, zones, reflectance, seed=seed)
-    return bin_stats(sim, edges, min_frames=1, min_records=1), sim
+def _mean_stats(reps: list[BinStats]) -> BinStats:
+    def mean(name: str) -> float:
+        v = np.array([getattr(r, name) for r in reps], np.float64)
+        v = v[np.isfinite(v)]
+        return float(v.mean()) if v.size else float("nan")
+
+    first = reps[0]
+    return dataclasses.replace(first, frames=int(sum(r.frames for r in reps)), records=int(sum(r.records for r in reps)),
+                               valid_fraction=mean("valid_fraction"), wrong_fraction=mean("wrong_fraction"),
+                               sigma_m=mean("sigma_m"), bias_m=mean("bias_m"), status10_fraction=mean("status10_fraction"),
+                               enough=True)
 
 
 def _common_mode(log: ZoneLog, wrong_m: float, wrong_rel: float) -> tuple[float, float]:
@@ -122,7 +104,7 @@ def _common_mode(log: ZoneLog, wrong_m: float, wrong_rel: float) -> tuple[float,
     e = res[ok]
     if f.size == 0:
         return 0.0, float("nan")
-    uniq, inv, count = np.unique(f, return_inverse=True, return_counts=True)
+    _, inv, count = np.unique(f, return_inverse=True, return_counts=True)
     mean = np.bincount(inv, weights=e) / count
     use = count[inv] >= 2
     if use.sum() < 6:
@@ -135,9 +117,30 @@ def _common_mode(log: ZoneLog, wrong_m: float, wrong_rel: float) -> tuple[float,
     return s_c, s_i
 
 
+# ------------------------------------------------------------------------------------------
+# results
+# ------------------------------------------------------------------------------------------
+
+
+@dataclass
+class CaptureFit:
+    """One capture under the joint fit: its real and predicted bins, and its own fitted values
+    (budget, floor, bias: what the `[conditions]` widths are estimated from)."""
+
+    name: str
+    real: list[BinStats]
+    sim: list[BinStats]
+    own: dict[str, float] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "own": self.own,
+                "bins": [{"real": r.as_dict(), "sim": s.as_dict()} for r, s in zip(self.real, self.sim, strict=True)]}
+
+
 @dataclass
 class FitResult:
-    """What `fit_profile` found: the fitted profile and TOML, real and simulated bin statistics."""
+    """What `fit_profile` found: the fitted profile and TOML, real and simulated bin statistics
+    pooled over all captures and per capture, the fitted values and the conditions' widths."""
 
     profile: SensorProfile
     toml_text: str
@@ -150,13 +153,23 @@ class FitResult:
     wrong_fraction: float
     zone_offsets_m: dict[int, float] = field(default_factory=dict)
     note: str = ""
+    captures: list[CaptureFit] = field(default_factory=list)
+    conditions: dict[str, Any] = field(default_factory=dict)
+    status10: list[dict[str, Any]] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready summary (the `--json` output)."""
         return {"source": self.source, "profile": self.profile.name, "target_reflectance": self.target_reflectance,
                 "lag_ms": self.lag_ms, "wrong_fraction": self.wrong_fraction, "fitted": self.fitted,
+                "conditions": self.conditions, "status10": self.status10,
                 "zone_offsets_m": {str(k): v for k, v in self.zone_offsets_m.items()}, "note": self.note,
-                "bins": [{"real": r.as_dict(), "sim": s.as_dict()} for r, s in zip(self.real, self.sim, strict=True)]}
+                "bins": [{"real": r.as_dict(), "sim": s.as_dict()} for r, s in zip(self.real, self.sim, strict=True)],
+                "captures": [c.as_dict() for c in self.captures]}
+
+
+# ------------------------------------------------------------------------------------------
+# TOML editing
+# ------------------------------------------------------------------------------------------
 
 
 def _fmt(value: Any) -> str:
@@ -168,13 +181,15 @@ def _fmt(value: Any) -> str:
         return f"{value:.6g}"
     if isinstance(value, str):
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, tuple | list):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
     raise TypeError(f"cannot write {value!r} to TOML")
 
 
 def set_toml_value(text: str, section: str, key: str, value: Any) -> str:
     """Set `key = value` in `[section]` of TOML `text`, keeping every comment and other line:
     replace the key's line if present, else add it under the section header, else append the
-    section. (Only plain `key = value` lines are touched; enough for profile scalars.)"""
+    section. (Only plain one-line `key = value` lines are touched; enough for profile values.)"""
     lines = text.splitlines()
     header = re.compile(r"^\s*\[([^\[\]]+)\]\s*(#.*)?$")
     start = None
@@ -206,7 +221,7 @@ def set_toml_value(text: str, section: str, key: str, value: Any) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _golden(f: Any, lo: float, hi: float, iters: int) -> float:
+def _golden(f: Callable[[float], float], lo: float, hi: float, iters: int) -> float:
     """Golden-section minimum of a unimodal f on [lo, hi]."""
     g = (math.sqrt(5) - 1) / 2
     a, b = lo, hi
@@ -224,15 +239,333 @@ def _golden(f: Any, lo: float, hi: float, iters: int) -> float:
     return (a + b) / 2
 
 
+# ------------------------------------------------------------------------------------------
+# the fit
+# ------------------------------------------------------------------------------------------
+
+
+def _with(p: SensorProfile, **values: float) -> SensorProfile:
+    """`p` with dotted fields replaced (`photons.signal_at_1m=…`)."""
+    sections: dict[str, dict[str, Any]] = {}
+    for key, value in values.items():
+        sec, name = key.split("__")
+        sections.setdefault(sec, {})[name] = value
+    return dataclasses.replace(p, **{sec: dataclasses.replace(getattr(p, sec), **v) for sec, v in sections.items()})
+
+
+@dataclass
+class _Cells:
+    """The usable (capture, bin) cells of a log: real statistics and weights."""
+
+    keys: list[tuple[int, int]]  # (capture, bin)
+    real: list[BinStats]
+
+    @property
+    def weights(self) -> np.ndarray:
+        return np.array([r.records for r in self.real], np.float64)
+
+    @property
+    def range_m(self) -> np.ndarray:
+        return np.array([r.range_m for r in self.real])
+
+    def pick(self, per_capture: list[list[BinStats]]) -> list[BinStats]:
+        return [per_capture[c][b] for c, b in self.keys]
+
+    def of_capture(self, c: int) -> np.ndarray:
+        return np.array([k[0] == c for k in self.keys])
+
+
+def _cells(per_capture: list[list[BinStats]]) -> _Cells:
+    keys = [(c, b) for c, rows in enumerate(per_capture) for b, r in enumerate(rows) if r.enough]
+    return _Cells(keys, [per_capture[c][b] for c, b in keys])
+
+
+def _repeats_for(cells: _Cells, frames_per_bin: int) -> int:
+    """Replays needed for every usable cell to get about `frames_per_bin` simulated frames."""
+    fewest = min((r.frames for r in cells.real), default=1)
+    return int(min(8, max(1, math.ceil(frames_per_bin / max(fewest, 1)))))
+
+
+def _fit_budget(log: ZoneLog, quiet: SensorProfile, cells: _Cells, edges: np.ndarray, reflectance: float,
+                repeats: int, seed: int, iters: int, kw: dict[str, Any], decades: float = 1.0) -> float:
+    """The photon budget whose replays match the cells' valid fractions (weighted least squares
+    in log budget, golden section over ±`decades` around the base's)."""
+    w = cells.weights
+    vf_real = np.array([r.valid_fraction for r in cells.real])
+    b0 = quiet.photons.signal_at_1m
+
+    def loss(log_budget: float) -> float:
+        p = _with(quiet, photons__signal_at_1m=float(10**log_budget))
+        sim = simulate_capture(p, log, seed=seed, repeats=repeats, conditions=None, target_reflectance=reflectance)
+        st = cells.pick(_per_capture(sim, edges, min_frames=1, min_records=1, **kw))
+        vf = np.array([s.valid_fraction for s in st])
+        return float(np.sum(w * (vf - vf_real) ** 2) / w.sum()) + 1e-4 * (log_budget - math.log10(b0)) ** 2
+
+    return float(10 ** _golden(loss, math.log10(b0) - decades, math.log10(b0) + decades, iters))
+
+
+def frame_dropout_rate(log: ZoneLog, profile: SensorProfile, reflectance: float, seed: int, repeats: int = 2,
+                       margin: float = 3.0) -> float:
+    """The share of frames the device dropped whole: among the frames whose every selected zone the
+    replay (without dropouts, at `margin` times less photon budget than `profile`'s, so that an
+    uncertain budget does not matter) finds in every repeat, those in which the device reported
+    none (status 255 everywhere, where the log has status codes). There the signal is far above the
+    threshold, so a frame without any return is a dropped frame, not a weak one."""
+    p = _with(profile, firmware__frame_dropout=0.0, photons__signal_at_1m=profile.photons.signal_at_1m / margin)
+    sim = simulate_capture(p, log, seed=seed + 53, repeats=repeats, conditions=None, target_reflectance=reflectance)
+    n = log.frame.size
+    frames, idx = np.unique(log.frame, return_inverse=True)
+    sure = np.bincount(idx, weights=(~sim.valid.reshape(repeats, n).all(axis=0)).astype(float), minlength=frames.size) == 0
+    lost = ~log.valid & ((log.status == 255) | (log.status < 0))
+    all_lost = np.bincount(idx, weights=(~lost).astype(float), minlength=frames.size) == 0
+    return float(all_lost[sure].mean()) if sure.any() else 0.0
+
+
+def _noise_terms(cells: _Cells, sim0: list[BinStats], drift: float, zone_sd: float) -> np.ndarray:
+    """Per cell: real σ² less the quiet replay's σ², drift² and zone² (what floor and growth explain)."""
+    s_real = np.array([b.sigma_m for b in cells.real])
+    s_shot = np.array([s.sigma_m if math.isfinite(s.sigma_m) else 0.0 for s in sim0])
+    return s_real**2 - s_shot**2 - drift**2 - zone_sd**2
+
+
+def _fit_zone_gains(log: ZoneLog, quiet: SensorProfile, edges: np.ndarray, reflectance: float, repeats: int, seed: int,
+                    kw: dict[str, Any], min_frames: int, decades: float = 0.8, points: int = 11) -> dict[int, float]:
+    """Each selected zone's own photon budget: replays of the whole capture at `points` budgets
+    over ±`decades` around `quiet`'s, each zone's cells (capture × bin, ≥ `min_frames` real
+    frames) matched on their own, the minimum refined by a parabola in log budget. Their ratios are
+    the device's per-zone optical gains (`zones.gain`); {} with fewer than two zones."""
+    zones = np.unique(log.zone)
+    if zones.size < 2:
+        return {}
+    per_zone = [_per_capture(log.subset(log.zone == z), edges, min_frames=min_frames, min_records=min_frames, **kw)
+                for z in zones]
+    cells = [_cells(pc) for pc in per_zone]
+    if any(len(c.keys) < 2 for c in cells):
+        return {}
+    grid = math.log10(quiet.photons.signal_at_1m) + np.linspace(-decades, decades, points)
+    loss = np.zeros((points, zones.size))
+    for k, lb in enumerate(grid):
+        sim = simulate_capture(_with(quiet, photons__signal_at_1m=float(10**lb)), log, seed=seed, repeats=repeats,
+                               conditions=None, target_reflectance=reflectance)
+        for j, z in enumerate(zones):
+            st = cells[j].pick(_per_capture(sim.subset(sim.zone == z), edges, min_frames=1, min_records=1, **kw))
+            vf = np.array([c.valid_fraction for c in st])
+            real = np.array([c.valid_fraction for c in cells[j].real])
+            loss[k, j] = float(np.sum(cells[j].weights * (vf - real) ** 2) / cells[j].weights.sum())
+    out = {}
+    for j, z in enumerate(zones):
+        k = int(np.argmin(loss[:, j]))
+        lb = grid[k]
+        if 0 < k < points - 1:  # parabola through the minimum and its neighbours
+            y0, y1, y2 = loss[k - 1, j], loss[k, j], loss[k + 1, j]
+            den = y0 - 2 * y1 + y2
+            if den > 0:
+                lb = grid[k] + 0.5 * (y0 - y2) / den * (grid[1] - grid[0])
+        out[int(z)] = float(10**lb)
+    return out
+
+
+@dataclass
+class _Core:
+    """What `_fit_core` found: the fitted values, the device's per-zone gains (rows·cols, or
+    empty), the quiet replay's cell statistics, per-zone offsets, and the quiet fitted profile."""
+
+    fitted: dict[str, float]
+    gains: tuple[float, ...]
+    sim0: list[BinStats]
+    offsets: dict[int, float]
+    quiet: SensorProfile
+
+
+def _fit_core(log: ZoneLog, base: SensorProfile, cells: _Cells, edges: np.ndarray, reflectance: float, *,
+              frames_per_bin: int, seed: int, kw: dict[str, Any], fit_zone_offsets: bool, min_records: int,
+              min_frames: int = 5, fit_zone_gains: bool = True, iters: int = 12) -> _Core:
+    """Dropouts, budget, zone gains, bias, gain, drift, floor, growth (and zone offsets) of `log`
+    as one device in one condition."""
+    from scipy.optimize import nnls
+
+    quiet = dataclasses.replace(base, noise=dataclasses.replace(base.noise, enabled=False))
+    dropout = frame_dropout_rate(log, quiet, reflectance, seed)
+    quiet = _with(quiet, firmware__frame_dropout=dropout)
+    repeats = _repeats_for(cells, frames_per_bin)
+    budget = _fit_budget(log, quiet, cells, edges, reflectance, repeats, seed, iters, kw)
+    gains: tuple[float, ...] = tuple(base.zones.gain)
+    if fit_zone_gains:
+        own = _fit_zone_gains(log, _with(quiet, photons__signal_at_1m=budget), edges, reflectance, repeats, seed, kw,
+                              min_frames)
+        if own:
+            mean = math.exp(float(np.mean(np.log(list(own.values())))))
+            table = np.ones(base.rows * base.cols)
+            for z, b in own.items():
+                table[z] = b / mean
+            gains, budget = tuple(round(float(g), 4) for g in table), mean
+    fitted_quiet = _with(quiet, photons__signal_at_1m=budget, zones__gain=gains)
+    sim_log = simulate_capture(fitted_quiet, log, seed=seed + 101, repeats=repeats, conditions=None,
+                               target_reflectance=reflectance)
+    sim0 = cells.pick(_per_capture(sim_log, edges, min_frames=1, min_records=1, **kw))
+    w = cells.weights
+    r_b = cells.range_m
+    # Bias and gain: what the device adds beyond the replay's own (geometry) bias.
+    db = np.array([b.bias_m - (s.bias_m if math.isfinite(s.bias_m) else 0.0) for b, s in zip(cells.real, sim0, strict=True)])
+    okb = np.isfinite(db)
+    if okb.sum() >= 2:
+        a_mat = np.stack([np.ones(okb.sum()), r_b[okb]], axis=1) * np.sqrt(w[okb])[:, None]
+        bias_m, gain = (float(v) for v in np.linalg.lstsq(a_mat, db[okb] * np.sqrt(w[okb]), rcond=None)[0])
+    else:
+        bias_m, gain = float(np.nanmean(db)) if okb.any() else 0.0, 0.0
+    offsets = zone_offsets(log, bias_m, gain, min_records=min_records, **kw)
+    zone_sd = 0.0  # by default the per-zone spread stays in the random floor: with few zones a
+    # fixed offset per zone depends on which offsets the device seed draws for them
+    if fit_zone_offsets and len(offsets) >= 3:
+        sampling = np.nanmedian([b.sigma_m for b in cells.real]) ** 2 / max(min_records, 1)
+        zone_sd = math.sqrt(max(float(np.var(list(offsets.values()), ddof=1)) - sampling, 0.0))
+    # Frame drift: the shared part of a frame's residuals beyond the replay's own (the
+    # reference's timing error is shared by a frame's zones and is in the replay).
+    c_real, _ = _common_mode(log, kw["wrong_m"], kw["wrong_rel"])
+    c_sim, _ = _common_mode(sim_log, kw["wrong_m"], kw["wrong_rel"])
+    drift = math.sqrt(max(c_real**2 - c_sim**2, 0.0))
+    y = _noise_terms(cells, sim0, drift, zone_sd)
+    oky = np.isfinite(y)
+    floor_m = growth = 0.0
+    if oky.sum() >= 1:
+        # One equation per cell (not per record): the cell with most frames must not decide the shape.
+        coef, _ = nnls(np.stack([np.ones(oky.sum()), r_b[oky] ** 2], axis=1), np.maximum(y[oky], 0.0))
+        floor_m, growth = math.sqrt(coef[0]), math.sqrt(coef[1])
+    fitted = {"photons.signal_at_1m": budget, "noise.floor_m": floor_m, "noise.growth": growth,
+              "noise.frame_drift_m": drift, "noise.bias_m": bias_m, "noise.gain": gain, "noise.zone_offset_m": zone_sd,
+              "firmware.frame_dropout": dropout}
+    return _Core(fitted, gains, sim0, offsets, fitted_quiet)
+
+
+MAD_SIGMA_VAR = 1.36
+"""Asymptotic variance of the 1.4826·MAD σ estimate of normal data, in units of σ²/n."""
+
+
+def _vf_slope(log: ZoneLog, quiet: SensorProfile, cells: _Cells, edges: np.ndarray, reflectance: float,
+              budget: float, repeats: int, seed: int, kw: dict[str, Any], step: float = 0.1) -> np.ndarray:
+    """(cells,) d valid fraction / d log10 budget around `budget` (a central difference of replays)."""
+    vf = []
+    for lb in (math.log10(budget) - step, math.log10(budget) + step):
+        sim = simulate_capture(_with(quiet, photons__signal_at_1m=float(10**lb)), log, seed=seed, repeats=repeats,
+                               conditions=None, target_reflectance=reflectance)
+        vf.append(np.array([st.valid_fraction for st in cells.pick(_per_capture(sim, edges, min_frames=1, min_records=1, **kw))]))
+    return (vf[1] - vf[0]) / (2 * step)
+
+
+def _own_values(log: ZoneLog, quiet: SensorProfile, cells: _Cells, sim0: list[BinStats], joint: dict[str, float],
+                edges: np.ndarray, reflectance: float, *, frames_per_bin: int, seed: int,
+                kw: dict[str, Any]) -> list[dict[str, float]]:
+    """Each capture's own budget, floor and bias, with the joint fit's shape (zone gains, gain,
+    growth, drift, dropouts: `quiet`, the joint fit without noise) held, and the sampling variance
+    of each (`var_*`: what the capture's finite frames alone would spread them by): the samples the
+    `[conditions]` widths are estimated from."""
+    y = _noise_terms(cells, sim0, joint["noise.frame_drift_m"], joint["noise.zone_offset_m"])
+    r_b = cells.range_m
+    db = np.array([b.bias_m - (s.bias_m if math.isfinite(s.bias_m) else 0.0) for b, s in zip(cells.real, sim0, strict=True)])
+    out = []
+    for c in range(len(log.capture_names)):
+        sel = cells.of_capture(c)
+        if sel.sum() < 2:
+            out.append({})
+            continue
+        sub = log.subset(log.captures == c)
+        real = [r for r, s in zip(cells.real, sel, strict=True) if s]
+        sub_cells = _Cells([(0, b) for (_, b), s in zip(cells.keys, sel, strict=True) if s], real)
+        sub = dataclasses.replace(sub, capture=None, names=(log.capture_names[c],))
+        repeats = _repeats_for(sub_cells, frames_per_bin)
+        budget = _fit_budget(sub, quiet, sub_cells, edges, reflectance, repeats, seed, 8, kw, decades=0.5)  # around the joint budget
+        w = sub_cells.weights
+        n_frames = np.array([r.frames for r in real], np.float64)
+        n_valid = np.maximum(np.array([r.records * r.valid_fraction for r in real]), 1.0)
+        sig = np.array([r.sigma_m for r in real])
+        ok = np.isfinite(db[sel])
+        wb = np.where(ok, w, 0.0)
+        bias = float(np.sum(wb * np.nan_to_num(db[sel] - joint["noise.gain"] * r_b[sel])) / max(wb.sum(), 1e-12))
+        var_bias = float(np.sum(wb**2 * (np.pi / 2) * np.nan_to_num(sig) ** 2 / n_valid) / max(wb.sum(), 1e-12) ** 2)
+        yy = y[sel] - (joint["noise.growth"] * r_b[sel]) ** 2
+        okf = np.isfinite(yy)
+        wf = np.where(okf, w, 0.0)
+        floor2 = float(np.sum(wf * np.nan_to_num(yy)) / max(wf.sum(), 1e-12))
+        floor = math.sqrt(max(floor2, 0.0))
+        var_y = 4 * np.nan_to_num(sig) ** 4 * MAD_SIGMA_VAR / n_valid  # var(σ̂²) = (2σ)²·var(σ̂)
+        var_floor = float(np.sum(wf**2 * var_y) / max(wf.sum(), 1e-12) ** 2) / max(4 * floor2, (0.002) ** 2)
+        # log budget: the weighted least squares of valid fractions, linearised around the optimum
+        vf = np.array([r.valid_fraction for r in real])
+        slope = _vf_slope(sub, quiet, sub_cells, edges, reflectance, budget, repeats, seed, kw)
+        var_vf = vf * (1 - vf) / n_frames + 1.0 / (4 * n_frames**2)  # frames, not records: a frame's zones move together
+        den = float(np.sum(w * slope))
+        var_log10 = float(np.sum(w**2 * var_vf)) / den**2 if abs(den) > 1e-9 else float("inf")
+        out.append({"photons.signal_at_1m": budget, "noise.floor_m": floor, "noise.bias_m": bias,
+                    "var_ln_signal": var_log10 * math.log(10) ** 2, "var_floor_m": var_floor, "var_bias_m": var_bias})
+    return out
+
+
+def _between(values: list[float], sampling: list[float]) -> float:
+    """σ between captures of `values`: the sample variance less the mean sampling variance of one
+    capture's estimate (0 when the captures differ no more than their own noise)."""
+    if len(values) < 2:
+        return 0.0
+    var = float(np.var(values, ddof=1)) - float(np.mean([v for v in sampling if math.isfinite(v)] or [0.0]))
+    return math.sqrt(max(var, 0.0))
+
+
+def _conditions_from(own: list[dict[str, float]], joint: dict[str, float], log: ZoneLog) -> dict[str, Any]:
+    """`[conditions]` widths from the captures' own values (the spread between captures beyond
+    their own sampling noise; bounds at ±3σ) and the captures' motion per frame (5th–95th percentile)."""
+    got = [o for o in own if o]
+    cond: dict[str, Any] = {}
+    if len(got) >= 2:
+        s_sig = _between([math.log(o["photons.signal_at_1m"]) for o in got], [o["var_ln_signal"] for o in got])
+        s_floor = _between([o["noise.floor_m"] for o in got], [o["var_floor_m"] for o in got])
+        s_bias = _between([o["noise.bias_m"] for o in got], [o["var_bias_m"] for o in got])
+        floor = joint["noise.floor_m"]
+        cond.update({"signal_log_sigma": round(s_sig, 4), "signal_range": (round(math.exp(-3 * s_sig), 4), round(math.exp(3 * s_sig), 4)),
+                     "floor_sigma_m": round(s_floor, 5),
+                     "floor_range_m": (round(max(floor - 3 * s_floor, 0.0), 5), round(floor + 3 * s_floor, 5)),
+                     "bias_sigma_m": round(s_bias, 5), "bias_range_m": (round(-3 * s_bias, 5), round(3 * s_bias, 5))})
+    if log.scene is not None:
+        motion = np.array([log.scene.motion_m(int(f)) for f in np.unique(log.frame)])
+        if motion.size:
+            cond["motion_m"] = (round(float(np.percentile(motion, 5)), 4), round(float(np.percentile(motion, 95)), 4))
+    return cond
+
+
+def status10_table(log: ZoneLog, steps_m: tuple[float, ...] = (0.0, 0.01, 0.03, 0.05, 0.08, 1.0)) -> list[dict[str, Any]]:
+    """ST status 10 (a target, but none at the previous range) against the sensor's motion per
+    frame: for records with a target (status 5, 9 or 10), the share flagged 10 when the zone's
+    previous frame had a target (per bin of |motion| per frame) and when it had none (status 255).
+    Empty without the previous statuses or the motion (a scene)."""
+    if log.prev_status is None or log.scene is None:
+        return []
+    target = np.isin(log.status, (5, 9, 10))
+    ten = log.status == 10
+    motion = np.abs(np.array([log.scene.motion_m(int(f)) for f in log.frame]))
+    prev_target = (log.prev_status >= 0) & (log.prev_status != 255)
+    rows = []
+    for lo, hi in zip(steps_m[:-1], steps_m[1:], strict=True):
+        m = target & prev_target & (motion >= lo) & (motion < hi)
+        rows.append({"previous": "target", "motion_m": [lo, hi], "records": int(m.sum()),
+                     "status10_fraction": float(ten[m].mean()) if m.any() else float("nan")})
+    m = target & (log.prev_status == 255)
+    rows.append({"previous": "no target", "motion_m": [0.0, steps_m[-1]], "records": int(m.sum()),
+                 "status10_fraction": float(ten[m].mean()) if m.any() else float("nan")})
+    return rows
+
+
 def fit_profile(log: ZoneLog, base: SensorProfile, *, target_reflectance: float = 0.45,
                 edges: np.ndarray | None = None, min_frames: int = 5, min_records: int = 20,
-                frames_per_bin: int = 24, report_frames_per_bin: int = 96, seed: int = 0,
-                fit_zone_offsets: bool = False, wrong_m: float = 0.15, wrong_rel: float = 0.05) -> FitResult:
-    """Fit `base`'s photon budget and range noise to `log` (see the module docstring).
+                frames_per_bin: int = 12, report_repeats: int = 8, seed: int = 0,
+                fit_zone_offsets: bool = False, fit_conditions: bool = True, fit_zone_gains: bool = True,
+                wrong_m: float = 0.15, wrong_rel: float = 0.05) -> FitResult:
+    """Fit `base`'s photon budget, range noise and conditions to the captures of `log` jointly
+    (see the module docstring); `log` may hold one capture or several (`ZoneLog.capture`).
 
     `fit_zone_offsets` writes the spread of per-zone median offsets as `noise.zone_offset_m`
     (fixed per device); otherwise that spread stays part of the random floor. The per-zone
-    offsets are reported either way."""
+    offsets are reported either way. `fit_zone_gains` fits each selected zone's own photon budget
+    and writes their ratios as the device's `zones.gain`. With one capture (or `fit_conditions=False`) the profile's
+    `[conditions]` are left as they are. The result's per-capture and pooled tables are the fitted
+    profile's predictions (`predicted_stats`, `report_repeats` replays per capture)."""
     if (log.rows, log.cols) != (base.rows, base.cols):
         raise LogError(f"{log.source}: the log has {log.rows}×{log.cols} zones, the base profile {base.name!r} "
                        f"{base.rows}×{base.cols}")
@@ -240,77 +573,104 @@ def fit_profile(log: ZoneLog, base: SensorProfile, *, target_reflectance: float 
         raise ValueError(f"target_reflectance: expected a value in (0, 1], got {target_reflectance!r}")
     edges = bin_edges() if edges is None else np.asarray(edges, np.float64)
     kw = {"wrong_m": wrong_m, "wrong_rel": wrong_rel}
-    real = bin_stats(log, edges, min_frames=min_frames, min_records=min_records, **kw)
-    usable = [b for b in real if b.enough]
-    if len(usable) < 2:
-        counts = ", ".join(f"{b.lo_m:g}–{b.hi_m:g} m: {b.frames}" for b in real)
+    per_cap = _per_capture(log, edges, min_frames=min_frames, min_records=min_records, **kw)
+    cells = _cells(per_cap)
+    if len(cells.keys) < 2:
+        counts = "; ".join(f"{name}: " + ", ".join(f"{b.lo_m:g}–{b.hi_m:g} m: {b.frames}" for b in rows)
+                           for name, rows in zip(log.capture_names, per_cap, strict=True))
         raise LogError(f"{log.source}: too few frames per bin to fit (need ≥ {min_frames} frames and ≥ {min_records} "
                        f"records in at least 2 bins; frames per bin: {counts})")
-    ranges, zones = _sim_ranges(log, real, frames_per_bin)
-    quiet = dataclasses.replace(base, noise=dataclasses.replace(base.noise, enabled=False))
-    w = np.array([b.records for b in usable], np.float64)
-    vf_real = np.array([b.valid_fraction for b in usable])
-    b0 = base.photons.signal_at_1m
-
-    def with_budget(p: SensorProfile, budget: float) -> SensorProfile:
-        return dataclasses.replace(p, photons=dataclasses.replace(p.photons, signal_at_1m=float(budget)))
-
-    def usable_sim(stats: list[BinStats]) -> list[BinStats]:
-        by = {(s.lo_m, s.hi_m): s for s in stats}
-        return [by[(b.lo_m, b.hi_m)] for b in usable]
-
-    def loss(log_budget: float) -> float:
-        st, _ = _sim_stats(with_budget(quiet, 10**log_budget), ranges, zones, target_reflectance, edges, seed)
-        vf = np.array([s.valid_fraction for s in usable_sim(st)])
-        return float(np.sum(w * (vf - vf_real) ** 2) / w.sum()) + 1e-4 * (log_budget - math.log10(b0)) ** 2
-
-    budget = 10 ** _golden(loss, math.log10(b0) - 1.5, math.log10(b0) + 1.5, 14)
-    fitted_quiet = with_budget(quiet, budget)
-    sim0, _ = _sim_stats(fitted_quiet, ranges, zones, target_reflectance, edges, seed)
-    sim0u = usable_sim(sim0)
-    # Bias and gain: what the device adds beyond the simulator's own bias.
-    r_b = np.array([b.range_m for b in usable])
-    db = np.array([b.bias_m - (s.bias_m if math.isfinite(s.bias_m) else 0.0) for b, s in zip(usable, sim0u, strict=True)])
-    okb = np.isfinite(db)
-    a_mat = np.stack([np.ones(okb.sum()), r_b[okb]], axis=1) * np.sqrt(w[okb])[:, None]
-    bias_m, gain = np.linalg.lstsq(a_mat, db[okb] * np.sqrt(w[okb]), rcond=None)[0]
-    offsets = zone_offsets(log, float(bias_m), float(gain), min_records=min_records, **kw)
-    zone_sd = 0.0  # by default the per-zone spread stays in the random floor: with few zones a
-    # fixed offset per zone depends on which offsets the device seed draws for them
-    if fit_zone_offsets and len(offsets) >= 3:
-        sampling = np.nanmedian([b.sigma_m for b in usable]) ** 2 / max(min_records, 1)
-        zone_sd = math.sqrt(max(float(np.var(list(offsets.values()), ddof=1)) - sampling, 0.0))
-    drift, _ = _common_mode(log, wrong_m, wrong_rel)
-    # σ² = shot² + floor² + (growth·r)² + drift² + zone²; the first from the simulator.
-    from scipy.optimize import nnls
-
-    s_real = np.array([b.sigma_m for b in usable])
-    s_shot = np.array([s.sigma_m if math.isfinite(s.sigma_m) else 0.0 for s in sim0u])
-    y = s_real**2 - s_shot**2 - drift**2 - zone_sd**2
-    oky = np.isfinite(y)
-    # One equation per bin (not per record): the bin with most frames must not decide the shape.
-    coef, _ = nnls(np.stack([np.ones(oky.sum()), r_b[oky] ** 2], axis=1), np.maximum(y[oky], 0.0))
-    floor_m, growth = math.sqrt(coef[0]), math.sqrt(coef[1])
-    fitted = {"photons.signal_at_1m": float(budget), "noise.floor_m": floor_m, "noise.growth": growth,
-              "noise.frame_drift_m": float(drift), "noise.bias_m": float(bias_m), "noise.gain": float(gain),
-              "noise.zone_offset_m": float(zone_sd)}
+    core = _fit_core(log, base, cells, edges, target_reflectance, frames_per_bin=frames_per_bin, seed=seed, kw=kw,
+                     fit_zone_offsets=fit_zone_offsets, min_records=min_records, min_frames=min_frames,
+                     fit_zone_gains=fit_zone_gains)
+    fitted, sim0, offsets = core.fitted, core.sim0, core.offsets
+    n_caps = len(log.capture_names)
+    own: list[dict[str, float]] = [{} for _ in range(n_caps)]
+    conditions: dict[str, Any] = {}
+    if fit_conditions and n_caps > 1:
+        own = _own_values(log, core.quiet, cells, sim0, fitted, edges, target_reflectance, frames_per_bin=frames_per_bin,
+                          seed=seed, kw=kw)
+        conditions = _conditions_from(own, fitted, log)
+    status10 = status10_table(log)
+    usable = [b for b in cells.real]
     n_valid = sum(b.records * b.valid_fraction for b in usable)
     wrong = sum(b.records * b.valid_fraction * (b.wrong_fraction if math.isfinite(b.wrong_fraction) else 0.0) for b in usable)
     wrong_fraction = float(wrong / n_valid) if n_valid else float("nan")
-    text = base.toml_text
+    text = _fitted_toml(base, log, fitted, conditions, target_reflectance, wrong_fraction, status10, core.gains)
+    prof = profile_from_toml_text(text, f"<fit of {base.name}>")
+    pred = predicted_stats(prof, log, edges, repeats=report_repeats, seed=seed + 1, target_reflectance=target_reflectance, **kw)
+    pooled_real = bin_stats(log, edges, min_frames=min_frames, min_records=min_records, **kw)
+    pooled_sim = [_pool([pred[c][b] for c in range(n_caps)], [per_cap[c][b] for c in range(n_caps)])
+                  for b in range(len(edges) - 1)]
+    caps = [CaptureFit(name, per_cap[c], pred[c], own[c]) for c, name in enumerate(log.capture_names)]
+    return FitResult(profile=prof, toml_text=text, real=pooled_real, sim=pooled_sim, fitted=fitted, source=log.source,
+                     target_reflectance=target_reflectance, lag_ms=log.lag_ms, wrong_fraction=wrong_fraction,
+                     zone_offsets_m=offsets, note=log.note, captures=caps, conditions=conditions, status10=status10)
+
+
+def _pool(sims: list[BinStats], reals: list[BinStats]) -> BinStats:
+    """A bin's prediction pooled over captures, each weighted by its real records."""
+    w = np.array([r.records for r in reals], np.float64)
+
+    def avg(name: str) -> float:
+        v = np.array([getattr(s, name) for s in sims], np.float64)
+        ok = np.isfinite(v) & (w > 0)
+        return float(np.sum(v[ok] * w[ok]) / w[ok].sum()) if ok.any() else float("nan")
+
+    first = sims[0]
+    return dataclasses.replace(first, frames=int(sum(s.frames for s in sims)), records=int(sum(s.records for s in sims)),
+                               valid_fraction=avg("valid_fraction"), wrong_fraction=avg("wrong_fraction"),
+                               sigma_m=avg("sigma_m"), bias_m=avg("bias_m"), status10_fraction=avg("status10_fraction"))
+
+
+def _drop_provenance(text: str) -> str:
+    """`text` without a previous fit's leading provenance comment (from "# Fitted by `dtofsim
+    sensors fit`" to its "# Valid-but-wrong returns" line)."""
+    lines = text.splitlines(keepends=True)
+    if not lines or not lines[0].startswith("# Fitted by `dtofsim sensors fit`"):
+        return text
+    for i, line in enumerate(lines):
+        if not line.startswith("#"):
+            return "".join(lines[i:])
+        if line.startswith("# Valid-but-wrong returns"):
+            return "".join(lines[i + 1:])
+    return text
+
+
+def _fitted_toml(base: SensorProfile, log: ZoneLog, fitted: dict[str, float], conditions: dict[str, Any],
+                 reflectance: float, wrong_fraction: float, status10: list[dict[str, Any]],
+                 gains: tuple[float, ...] = ()) -> str:
+    """The base profile's TOML with the fitted values set and a provenance comment on top (a
+    base that was itself fitted loses its old provenance block)."""
+    text = _drop_provenance(base.toml_text)
     for key, value in fitted.items():
         sec, name = key.split(".")
         text = set_toml_value(text, sec, name, round(value, 6 if abs(value) < 1 else 1))
     text = set_toml_value(text, "noise", "enabled", True)
+    if gains != tuple(base.zones.gain):
+        text = set_toml_value(text, "zones", "gain", list(gains))
+    names = [Path(n).name or n for n in log.capture_names]
+    if conditions:
+        for key, value in conditions.items():
+            text = set_toml_value(text, "conditions", key, value)
+        text = set_toml_value(text, "conditions", "source", f"sensors fit of {len(names)} captures: {', '.join(names)}")
     lag = f", clock lag {log.lag_ms:.0f} ms" if log.lag_ms is not None else ""
-    prov = [f"# Fitted by `dtofsim sensors fit` from {log.source} ({log.n_frames} frames, {len(log)} records{lag}),",
-            f"# base profile {base.name} (sha256 {base.sha256[:12]}), target reflectance {target_reflectance:g}:",
-            "# " + ", ".join(f"{k} = {v:.4g}" for k, v in fitted.items()) + ".",
-            f"# Valid-but-wrong returns (not noise; they calibrate realism.ra): {wrong_fraction:.3f} of valid returns."]
-    text = "\n".join(prov) + "\n" + text
-    prof = profile_from_toml_text(text, f"<fit of {base.name}>")
-    ranges_r, _ = _sim_ranges(log, real, report_frames_per_bin)
-    sim, _ = _sim_stats(prof, ranges_r, zones, target_reflectance, edges, seed + 1)
-    return FitResult(profile=prof, toml_text=text, real=real, sim=sim, fitted=fitted, source=log.source,
-                     target_reflectance=target_reflectance, lag_ms=log.lag_ms, wrong_fraction=wrong_fraction,
-                     zone_offsets_m=offsets, note=log.note)
+    what = f"{log.capture_names[0]}" if len(names) == 1 else f"{len(names)} captures ({', '.join(names)}) jointly"
+    prov = [f"# Fitted by `dtofsim sensors fit` from {what} ({log.n_frames} frames, {len(log)} records{lag}),",
+            f"# base profile {base.name} (sha256 {base.sha256[:12]}), target reflectance {reflectance:g}"
+            + (", each frame replayed as its sensor saw it (dtofsim.fit.replay):" if log.scene is not None else ":"),
+            "# " + ", ".join(f"{k} = {v:.4g}" for k, v in fitted.items()) + "."]
+    if gains != tuple(base.zones.gain) and gains:
+        zs = sorted(set(int(z) for z in log.zone))
+        prov.append("# Per-zone gains of the captured zones (zones.gain): " + ", ".join(f"{z}: {gains[z]:.3g}" for z in zs) + ".")
+    if conditions:
+        prov.append("# Conditions between captures (drawn once per sequence): "
+                    + ", ".join(f"{k} = {_fmt(v)}" for k, v in conditions.items()) + ".")
+    after = [r for r in status10 if r["previous"] == "target" and r["records"]]
+    if after:
+        n10 = sum(round(r["status10_fraction"] * r["records"]) for r in after)
+        prov.append(f"# ST status 10 after a frame with a target: {n10} of {sum(r['records'] for r in after)} records "
+                    f"(motion up to {max(r['motion_m'][1] for r in after):g} m/frame); after one without: "
+                    + ", ".join(f"{r['status10_fraction']:.2f} of {r['records']}" for r in status10 if r["previous"] == "no target") + ".")
+    prov.append(f"# Valid-but-wrong returns (not noise; they calibrate realism.ra): {wrong_fraction:.3f} of valid returns.")
+    return "\n".join(prov) + "\n" + text

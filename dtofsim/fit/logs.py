@@ -19,12 +19,15 @@ reported and what the reference says it should have reported, in the device's ow
 from __future__ import annotations
 
 import csv
+import dataclasses
 import warnings
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from .scene import ETH_PANEL, EthPanel, PanelScene, concat_scenes, floor_offsets, sensor_rotation
 
 __all__ = ["FORMATS", "LogError", "ZoneLog", "estimate_lag_ms", "read_csv_log", "read_eth_matrix_tof",
            "read_log", "read_zju_l5"]
@@ -53,6 +56,12 @@ class ZoneLog:
         reflectance: (N,) target reflectance where known, else NaN.
         lag_ms: estimated clock lag of the ranges behind the reference (None if not estimated).
         note: what the reader selected and why (shown in the fit report).
+        capture: (N,) int index of the capture each record comes from (None: all from one);
+            `names` the captures' sources in that order.
+        scene: what the sensor saw in each frame (`dtofsim.fit.scene.PanelScene`, indexed by
+            `frame`), so a fit simulates the capture itself; None: a plane at the reference range.
+        prev_status: (N,) the device's status of the same zone in the previous frame (−1 where
+            unknown): what firmware.consecutive's analysis needs.
     """
 
     source: str
@@ -67,34 +76,78 @@ class ZoneLog:
     reflectance: np.ndarray
     lag_ms: float | None = None
     note: str = ""
+    capture: np.ndarray | None = None
+    names: tuple[str, ...] = ()
+    scene: PanelScene | None = None
+    prev_status: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
         return int(np.unique(self.frame).size)
+
+    @property
+    def captures(self) -> np.ndarray:
+        """(N,) capture index of every record (zeros for a single capture)."""
+        return np.zeros(self.frame.size, np.int64) if self.capture is None else self.capture
+
+    @property
+    def capture_names(self) -> tuple[str, ...]:
+        """The captures' sources, by capture index."""
+        return self.names or (self.source,)
+
+    def subset(self, keep: np.ndarray, source: str | None = None) -> ZoneLog:
+        """The records under the boolean mask `keep` (frames, scene and capture indices kept)."""
+        k = np.asarray(keep, bool)
+        return dataclasses.replace(self, source=self.source if source is None else source, frame=self.frame[k],
+                                   zone=self.zone[k], range_m=self.range_m[k], valid=self.valid[k],
+                                   status=self.status[k], reference_m=self.reference_m[k],
+                                   reflectance=self.reflectance[k],
+                                   capture=None if self.capture is None else self.capture[k],
+                                   prev_status=None if self.prev_status is None else self.prev_status[k])
+
+    def split(self) -> list[ZoneLog]:
+        """One log per capture (each keeps the shared frame numbering and scene)."""
+        cap = self.captures
+        names = self.capture_names
+        return [dataclasses.replace(self.subset(cap == c, names[c]), names=(names[c],), capture=None)
+                for c in range(len(names)) if np.any(cap == c)]
 
     def __len__(self) -> int:
         return int(self.frame.size)
 
 
 def concat_logs(logs: list[ZoneLog]) -> ZoneLog:
-    """Several captures of one device as one log (frame indices kept apart)."""
+    """Several captures of one device as one log: frame indices kept apart, each record's
+    capture index kept (`ZoneLog.capture`), scenes joined where every capture has one."""
     if not logs:
         raise LogError("no capture given")
     if len({(lg.rows, lg.cols) for lg in logs}) > 1:
         raise LogError("captures have different zone grids: " + ", ".join(f"{lg.source} {lg.rows}×{lg.cols}" for lg in logs))
     if len(logs) == 1:
         return logs[0]
+    scenes = [lg.scene for lg in logs]
+    with_scene = all(sc is not None for sc in scenes)
     offset = 0
-    frames = []
+    frames, capture, names = [], [], []
     for lg in logs:
         frames.append(lg.frame + offset)
-        offset += int(lg.frame.max()) + 1 if lg.frame.size else 0
+        capture.append(lg.captures + len(names))
+        names.extend(lg.capture_names)
+        if with_scene and lg.scene is not None:
+            offset += len(lg.scene)
+        else:
+            offset += int(lg.frame.max()) + 1 if lg.frame.size else 0
     cat = lambda name: np.concatenate([getattr(lg, name) for lg in logs])  # noqa: E731
     lags = [lg.lag_ms for lg in logs if lg.lag_ms is not None]
+    scene = concat_scenes([sc for sc in scenes if sc is not None]) if with_scene else None
+    prev = None
+    if all(lg.prev_status is not None for lg in logs):
+        prev = np.concatenate([lg.prev_status for lg in logs if lg.prev_status is not None])
     return ZoneLog(source=" + ".join(lg.source for lg in logs), rows=logs[0].rows, cols=logs[0].cols,
                    frame=np.concatenate(frames), zone=cat("zone"), range_m=cat("range_m"), valid=cat("valid"),
                    status=cat("status"), reference_m=cat("reference_m"), reflectance=cat("reflectance"),
-                   lag_ms=float(np.median(lags)) if lags else None, note="; ".join(lg.note for lg in logs if lg.note))
+                   lag_ms=float(np.median(lags)) if lags else None, note="; ".join(lg.note for lg in logs if lg.note),
+                   capture=np.concatenate(capture), names=tuple(names), scene=scene, prev_status=prev)
 
 
 # ------------------------------------------------------------------------------------------
@@ -115,8 +168,9 @@ def _read_eth_tof(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     return blocks[:, 0, 0], blocks[:, 1:, 0] / 1000.0, blocks[:, 1:, 1], blocks[:, 1:, 2].astype(np.int64)
 
 
-def _read_vicon(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Body name → (timestamps_ms (T,), mean position (T, 3)); rows sharing a stamp are averaged."""
+def _read_vicon(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
+    """Body name → (timestamps_ms (T,), mean position (T, 3), mean unit quaternion (T, 4) w, x, y, z
+    or None where the rows have no attitude); rows sharing a stamp are averaged."""
     acc: dict[str, dict[int, list[list[float]]]] = defaultdict(lambda: defaultdict(list))
     try:
         with path.open(newline="") as fh:
@@ -124,11 +178,13 @@ def _read_vicon(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
             header = next(reader)
             if [h.strip() for h in header[:5]] != ["name", "timeStamp", "posx", "posy", "posz"]:
                 raise LogError(f"{path}: expected the header 'name,timeStamp,posx,posy,posz,…', got {','.join(header)!r}")
+            with_quat = [h.strip() for h in header[5:9]] == ["qw", "qx", "qy", "qz"]
+            width = 7 if with_quat else 3
             for line, row in enumerate(reader, start=2):
                 if not row:
                     continue
                 try:
-                    acc[row[0]][int(float(row[1]))].append([float(v) for v in row[2:5]])
+                    acc[row[0]][int(float(row[1]))].append([float(v) for v in row[2:2 + width]])
                 except (ValueError, IndexError):
                     raise LogError(f"{path}: line {line}: expected name,timeStamp,posx,posy,posz, got {row!r}") from None
     except OSError as exc:
@@ -136,7 +192,14 @@ def _read_vicon(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     out = {}
     for name, by_t in acc.items():
         t = np.array(sorted(by_t), np.float64)
-        out[name] = (t, np.array([np.mean(by_t[int(k)], axis=0) for k in t]))
+        rows = [by_t[int(k)] for k in t]
+        if any(len(r) != len(rows[0][0]) for group in rows for r in group):
+            raise LogError(f"{path}: body '{name}': rows of different lengths")
+        mean = np.array([np.mean(group, axis=0) for group in rows])
+        quat = None
+        if mean.shape[1] == 7:
+            quat = mean[:, 3:7] / np.maximum(np.linalg.norm(mean[:, 3:7], axis=1, keepdims=True), 1e-12)
+        out[name] = (t, mean[:, :3], quat)
     return out
 
 
@@ -161,17 +224,20 @@ def estimate_lag_ms(tof_ms: np.ndarray, measured_m: np.ndarray, ref_t_ms: np.nda
 
 def read_eth_matrix_tof(folder: str | Path, lag_ms: float | None = None, zones: tuple[int, ...] = (27, 28, 35, 36),
                         max_offaxis_deg: float = 45.0 / 8.0, fov_deg: float = 45.0, drone: str = "Drone",
-                        target: str = "Surface") -> ZoneLog:
+                        target: str = "Surface", min_coverage: float = 0.3, panel: EthPanel = ETH_PANEL,
+                        target_reflectance: float = 0.45) -> ZoneLog:
     """An ETH Matrix-ToF flight folder → records of `zones` (default the centre 2×2) vs the panel.
 
     The reference is the panel's perpendicular distance Surface.x − Drone.x (the drone flies along
     x at a panel facing it), interpolated at the ToF stamp minus `lag_ms` (estimated when None).
-    Records are kept only where the selected zones can see the panel: the panel's centre lies
-    within `max_offaxis_deg` of the sensor axis horizontally and vertically (one zone pitch: the
-    panel is centred on the centre 2×2 block; positions only, because the Vicon body frame is
-    tilted ≈8° against the sensor at rest), and the floor does not cut the zones' lower edge
-    before the panel (the drone sitting on the ground sees the floor). `drone` and `target` name
-    the Vicon bodies.
+    With the drone's attitude in the Vicon log (`qw, qx, qy, qz`), the reader also rebuilds what
+    the sensor saw in every frame (`ZoneLog.scene`, `dtofsim.fit.scene.PanelScene`: the panel of
+    `panel`'s size and `target_reflectance` on the floor, the sensor's pose from the drone's with
+    roll and pitch offsets calibrated on the floor), and keeps the frames in flight in which the
+    selected zones see at least `min_coverage` of their iFoV on the panel; a fit then simulates
+    that scene, partial panel, floor, tilt and all. Without attitude it keeps, as before, frames
+    whose panel centre lies within `max_offaxis_deg` of the axis with the floor clear of the zones
+    (positions only), and a fit simulates planes. `drone` and `target` name the Vicon bodies.
     """
     root = Path(folder)
     tof_path, vicon_path = root / "state_ToF.csv", root / "state_Vicon.csv"
@@ -184,8 +250,8 @@ def read_eth_matrix_tof(folder: str | Path, lag_ms: float | None = None, zones: 
     for body in (drone, target):
         if body not in bodies or bodies[body][0].size < 2:
             raise LogError(f"{vicon_path}: no reference: no '{body}' rows (bodies: {', '.join(sorted(bodies)) or 'none'})")
-    t_d, p_d = bodies[drone]
-    t_s, p_s = bodies[target]
+    t_d, p_d, q_d = bodies[drone]
+    t_s, p_s, _ = bodies[target]
     surf = np.stack([np.interp(t_d, t_s, p_s[:, i]) for i in range(3)], axis=1)
     ref = surf[:, 0] - p_d[:, 0]
     overlap = min(t_tof.max(), t_d.max()) - max(t_tof.min(), t_d.min())
@@ -207,14 +273,22 @@ def read_eth_matrix_tof(folder: str | Path, lag_ms: float | None = None, zones: 
     t_meas = t_tof - lag_ms
     r = np.interp(t_meas, t_d, ref)
     height = np.interp(t_meas, t_d, p_d[:, 2])
-    dy = np.interp(t_meas, t_d, surf[:, 1] - p_d[:, 1])
-    dz = np.interp(t_meas, t_d, surf[:, 2] - p_d[:, 2])
-    pitch = np.deg2rad(fov_deg / 8.0)
-    rows_off = np.abs(z // 8 - 3.5).max() + 0.5  # lower edge of the lowest selected zone, in pitches
-    sees = ((np.abs(np.degrees(np.arctan2(dy, r))) <= max_offaxis_deg)
-            & (np.abs(np.degrees(np.arctan2(dz, r))) <= max_offaxis_deg)
-            & (height > r * np.tan(rows_off * pitch)) & (r > 0)
-            & (t_meas >= t_d.min()) & (t_meas <= t_d.max()))
+    in_time = (t_meas >= t_d.min()) & (t_meas <= t_d.max()) & (r > 0)
+    scene = None
+    if q_d is not None:
+        scene, calib = _eth_scene(t_tof, t_meas, t_d, p_d, q_d, surf, dist, valid, r, panel, target_reflectance)
+        cover = scene.coverage(np.arange(t_tof.size), z).mean(axis=1)
+        sees = in_time & (height > 0.1) & (cover >= min_coverage)
+        how = f"≥ {min_coverage:g} of the zones on the panel, in flight; {calib}"
+    else:
+        dy = np.interp(t_meas, t_d, surf[:, 1] - p_d[:, 1])
+        dz = np.interp(t_meas, t_d, surf[:, 2] - p_d[:, 2])
+        pitch = np.deg2rad(fov_deg / 8.0)
+        rows_off = np.abs(z // 8 - 3.5).max() + 0.5  # lower edge of the lowest selected zone, in pitches
+        sees = ((np.abs(np.degrees(np.arctan2(dy, r))) <= max_offaxis_deg)
+                & (np.abs(np.degrees(np.arctan2(dz, r))) <= max_offaxis_deg)
+                & (height > r * np.tan(rows_off * pitch)) & in_time)
+        how = f"panel within {max_offaxis_deg:.2f}° of the axis, floor clear; no attitude, so no scene"
     f_idx = np.nonzero(sees)[0]
     if f_idx.size == 0:
         raise LogError(f"{root}: no frame in which the selected zones {list(zones)} see the panel")
@@ -222,11 +296,36 @@ def read_eth_matrix_tof(folder: str | Path, lag_ms: float | None = None, zones: 
     fr = np.repeat(f_idx, z.size)
     zz = np.tile(z, f_idx.size)
     rng_m = dist[fr, zz]
-    note = (f"{f_idx.size} of {t_tof.size} frames, zones {list(zones)}, lag {lag_ms:.0f} ms "
-            f"(panel within {max_offaxis_deg:.2f}° of the axis, floor clear)")
+    note = f"{f_idx.size} of {t_tof.size} frames, zones {list(zones)}, lag {lag_ms:.0f} ms ({how})"
     return ZoneLog(source=str(root), rows=8, cols=8, frame=fr, zone=zz,
                    range_m=np.where(nb[fr, zz] > 0, rng_m, np.nan), valid=valid[fr, zz], status=status[fr, zz],
-                   reference_m=np.repeat(r[f_idx], z.size), reflectance=np.full(n, np.nan), lag_ms=float(lag_ms), note=note)
+                   reference_m=np.repeat(r[f_idx], z.size), reflectance=np.full(n, np.nan), lag_ms=float(lag_ms),
+                   note=note, scene=scene, prev_status=np.where(fr > 0, status[np.maximum(fr - 1, 0), zz], -1))
+
+
+def _eth_scene(t_tof: np.ndarray, t_meas: np.ndarray, t_d: np.ndarray, p_d: np.ndarray, q_d: np.ndarray,
+               surf: np.ndarray, dist: np.ndarray, valid: np.ndarray, r: np.ndarray, panel: EthPanel,
+               reflectance: float) -> tuple[PanelScene, str]:
+    """The flight's `PanelScene` at the moments the ToF frames measured (`t_meas`, ms), and a note
+    of the calibration."""
+    q = q_d.copy()
+    flip = np.cumsum(np.r_[0, (np.einsum("ij,ij->i", q[1:], q[:-1]) < 0).astype(int)]) % 2 == 1
+    q[flip] *= -1.0  # one hemisphere, so component-wise interpolation is safe
+    at = lambda arr, t: np.stack([np.interp(t, t_d, arr[:, k]) for k in range(arr.shape[1])], axis=1)  # noqa: E731
+    pos = at(p_d, t_meas)
+    quat = at(q, t_meas)
+    half = 33.0
+    vel = (at(p_d, t_meas + half) - at(p_d, t_meas - half)) / (2 * half / 1000.0)
+    roll_off, pitch_off = floor_offsets(quat, pos[:, 2], dist, valid, r)
+    stamps = np.unique(t_tof)
+    period = float(np.median(np.diff(stamps))) / 1000.0 if stamps.size > 1 else 1 / 15
+    s = at(surf, t_meas)
+    scene = PanelScene(rotation=sensor_rotation(quat, roll_off, pitch_off) @ panel.mount(), position_m=pos, velocity_m_s=vel,
+                       panel_x_m=s[:, 0], panel_y_m=s[:, 1] + panel.y_offset_m, panel_top_m=s[:, 2],
+                       panel_width_m=panel.width_m, panel_reflectance=float(reflectance),
+                       floor_reflectance=panel.floor_reflectance, frame_period_s=period, timing_s=period)
+    calib = f"sensor attitude = Vicon − (roll {np.degrees(roll_off):+.1f}°, pitch {np.degrees(pitch_off):+.1f}°) from the floor"
+    return scene, calib
 
 
 # ------------------------------------------------------------------------------------------

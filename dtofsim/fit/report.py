@@ -19,20 +19,25 @@ def _frac(v: float) -> str:
     return "—" if not math.isfinite(v) else f"{v:.2f}"
 
 
-def comparison_rows(real: list[BinStats], sim: list[BinStats]) -> list[tuple[str, ...]]:
-    """One row per bin: range, frames, valid real/sim, σ real/sim (mm), bias real/sim (mm), wrong share."""
+def comparison_rows(real: list[BinStats], sim: list[BinStats], verdicts: list[str] | None = None) -> list[tuple[str, ...]]:
+    """One row per bin: range, frames, valid real/sim, σ real/sim (mm), bias real/sim (mm), wrong
+    share, status-10 share real/sim, and a verdict when given."""
     rows: list[tuple[str, ...]] = []
-    for r, s in zip(real, sim, strict=True):
-        rows.append((f"{r.lo_m:.1f}–{r.hi_m:.1f}", f"{r.frames}" + ("" if r.enough else "*"),
-                     _frac(r.valid_fraction), _frac(s.valid_fraction), _mm(r.sigma_m), _mm(s.sigma_m),
-                     _mm(r.bias_m), _mm(s.bias_m), _frac(r.wrong_fraction)))
+    for i, (r, s) in enumerate(zip(real, sim, strict=True)):
+        row = (f"{r.lo_m:.1f}–{r.hi_m:.1f}", f"{r.frames}" + ("" if r.enough else "*"),
+               _frac(r.valid_fraction), _frac(s.valid_fraction), _mm(r.sigma_m), _mm(s.sigma_m),
+               _mm(r.bias_m), _mm(s.bias_m), _frac(r.wrong_fraction), _frac(r.status10_fraction),
+               _frac(s.status10_fraction))
+        rows.append(row + ((verdicts[i],) if verdicts is not None else ()))
     return rows
 
 
-def comparison_table(real: list[BinStats], sim: list[BinStats]) -> str:
-    """Plain-text table (`*`: too few real frames, not fitted or judged)."""
-    header = ("range m", "frames", "valid real", "valid sim", "σ real mm", "σ sim mm", "bias real mm", "bias sim mm", "wrong real")
-    rows = [header, *comparison_rows(real, sim)]
+def comparison_table(real: list[BinStats], sim: list[BinStats], verdicts: list[str] | None = None) -> str:
+    """Plain-text table (`*`: too few real frames, not fitted or judged); `verdicts` adds a last
+    column (one entry per bin, e.g. "ok" / "MISSED" / "")."""
+    header = ("range m", "frames", "valid real", "valid sim", "σ real mm", "σ sim mm", "bias real mm", "bias sim mm",
+              "wrong real", "st10 real", "st10 sim") + (("verdict",) if verdicts is not None else ())
+    rows = [header, *comparison_rows(real, sim, verdicts)]
     widths = [max(len(row[i]) for row in rows) for i in range(len(header))]
     out = io.StringIO()
     for k, row in enumerate(rows):

@@ -44,6 +44,7 @@ class BinStats:
     sigma_m: float  # robust σ of the valid, not-wrong residuals
     bias_m: float  # median of the valid, not-wrong residuals
     enough: bool  # frames ≥ min_frames and records ≥ min_records
+    status10_fraction: float = float("nan")  # share of records with ST status 10 (NaN: no status codes)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -66,6 +67,7 @@ def bin_stats(log: ZoneLog, edges: np.ndarray, *, min_frames: int = 5, min_recor
     res = log.range_m - log.reference_m
     bad = wrong_mask(res, log.reference_m, wrong_m, wrong_rel)
     which = np.digitize(log.reference_m, edges) - 1
+    has_status = bool(np.any(log.status >= 0))
     out = []
     for b in range(len(edges) - 1):
         m = which == b
@@ -82,7 +84,8 @@ def bin_stats(log: ZoneLog, edges: np.ndarray, *, min_frames: int = 5, min_recor
             wrong_fraction=float((v & bad).sum()) / nv if nv else float("nan"),
             sigma_m=robust_sigma(res[good]) if good.sum() >= 3 else float("nan"),
             bias_m=float(np.median(res[good])) if good.any() else float("nan"),
-            enough=frames >= min_frames and n >= min_records))
+            enough=frames >= min_frames and n >= min_records,
+            status10_fraction=float((log.status[m] == 10).mean()) if n and has_status else float("nan")))
     return out
 
 
