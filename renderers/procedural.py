@@ -6,7 +6,8 @@ the transient path), and `build_scene(description)` turns it into a Mitsuba scen
 metres; rooms are 3–8 m wide and deep and 2.4–3.5 m high, and one object is often placed close to
 the camera, so depths span ≈0.5–8 m (all three sensor profiles see something). Materials include
 dark diffuse (albedo < 0.05), mirrors (smooth conductors), glass (dielectrics) and rough metal, so
-every specific-region class of DEPTHOR++ §III-B occurs.
+every specific-region class of DEPTHOR++ §III-B occurs. Diffuse surfaces are as bright as real
+interiors' (`REFLECTANCE`: ceilings 0.7–0.9, walls 0.4–0.8, floors 0.1–0.4, furniture 0.2–0.7).
 """
 
 from __future__ import annotations
@@ -16,20 +17,30 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["GENERATOR", "build_scene", "describe_room"]
+__all__ = ["GENERATOR", "REFLECTANCE", "build_scene", "describe_room"]
 
-GENERATOR = "dtofsim.renderers.procedural/1"
-"""Version tag stored in every description; bump when the drawing changes meaning."""
+GENERATOR = "dtofsim.renderers.procedural/2"
+"""Version tag stored in every description; bump when the drawing changes meaning.
+/2: diffuse reflectances drawn from those of real interiors (`REFLECTANCE`)."""
 
 _MATERIAL_P = {"diffuse": 0.52, "dark": 0.14, "mirror": 0.12, "glass": 0.12, "glossy": 0.10}
 _SHAPES = ("box", "box", "sphere", "cylinder", "table", "icosphere", "capsule", "torus", "cone")
 
+REFLECTANCE = {"ceiling": (0.7, 0.9), "wall": (0.4, 0.8), "floor": (0.1, 0.4), "object": (0.2, 0.7)}
+"""Diffuse reflectance ranges of real interiors, drawn uniformly per surface (the mean of its RGB
+albedo): lighting-design guidance gives ceilings 0.7–0.9, walls 0.5–0.8, floors 0.2–0.4 and
+furniture 0.2–0.7 (EN 12464-1:2011 §4.2; DGUV/BGI 650 for screen workplaces; the ASHRAE/IES
+Advanced Energy Design Guides assume 0.8 / 0.5 / 0.2 and 0.3 for warehouse walls), widened to 0.4
+for walls and 0.1 for floors to keep darker paint, wood and carpet (README, "Scenes"). Visible-light
+figures: at the 850–940 nm of dToF lasers, paints and wood reflect about as much or more."""
 
-def _material(rng: np.random.Generator, kind: str | None = None) -> dict[str, Any]:
+
+def _material(rng: np.random.Generator, kind: str | None = None, surface: str = "object") -> dict[str, Any]:
     kind = kind or str(rng.choice(list(_MATERIAL_P), p=list(_MATERIAL_P.values())))
     if kind == "diffuse":
-        base = rng.uniform(0.12, 0.85)
-        rgb = np.clip(base * rng.uniform(0.6, 1.25, size=3), 0.06, 0.95)
+        lo, hi = REFLECTANCE[surface]
+        tint = rng.uniform(0.75, 1.25, size=3)
+        rgb = np.clip(rng.uniform(lo, hi) * tint / tint.mean(), 0.02, 0.95)  # mean(rgb) = the drawn reflectance
         return {"kind": "diffuse", "rgb": np.round(rgb, 4).tolist()}
     if kind == "dark":
         return {"kind": "dark", "rgb": np.round(rng.uniform(0.008, 0.04, size=3), 4).tolist()}
@@ -64,7 +75,7 @@ def describe_room(seed: int) -> dict[str, Any]:
     surfaces = []
     for name in ("floor", "ceiling", "wall_x0", "wall_x1", "wall_z0", "wall_z1"):
         kind = "dark" if rng.random() < 0.08 else "diffuse"
-        surfaces.append({"name": name, "material": _material(rng, kind)})
+        surfaces.append({"name": name, "material": _material(rng, kind, name.split("_")[0])})
 
     objects: list[dict[str, Any]] = []
 
