@@ -1,17 +1,21 @@
-"""Fidelity: does a shipped profile read like the real sensor? (issue 11)
+"""Fidelity: does a profile read like the real sensor on captures it was not fitted to? (issue 21)
 
-1. VL53L5CX against a real flight (ETH Matrix-ToF `Approach/A0`, or any flight folder given):
-   per 0.5 m bin of reference range from 0.5 to 4 m, the valid fraction and robust σ of the
-   centre 2×2 zones, real vs simulated (planes of `--reflectance` at the same ranges), for the
-   shipped profile and, as the baseline measured in the same run, the same profile with its
-   range noise and firmware rules switched off (shot noise only). Goal: valid fraction within
-   ±0.10 and σ within a factor 1.5 in every bin with enough real frames.
-2. TMF8829 against its real log (no reference range, a static scene): the frame-to-frame robust
+1. VL53L5CX, leave one flight out over the ETH Matrix-ToF approach flights (every flight folder
+   of `--flights`, default all of `Approach/`): for each flight, the setup geometry
+   (`dtofsim.fit.scene.calibrate_setup`: panel width and offset, sensor mounting) and the profile
+   (`dtofsim.fit.fit_profile`: photon budget, noise, frame dropouts, conditions) are fitted on the
+   *other* flights only; the flight left out is then replayed `--repeats` times (each replay one
+   sequence with its own draw of the fitted conditions) and compared with the real one per 0.5 m
+   bin. Goal: in ≥ 90 % of the flight-bins with ≥ 10 real frames, valid fraction within ±0.15 and
+   robust σ within a factor 1.5.
+2. The shipped `vl53l5cx` (the joint fit of all flights) replayed on each flight, beside the
+   baseline measured in the same run: the same profile with range noise and firmware rules off
+   (shot noise only).
+3. TMF8829 against its real log (no reference range, a static scene): the frame-to-frame robust
    σ of each zone's distance over the 26 frames against its net peak height in the logged
    histograms, real vs simulated planes of several distances and reflectances (reflectance-free).
 
-    python bench/fidelity.py [--flight ../shared/data/dtof/vl53l5cx-eth-matrix-tof/Approach/A0]
-                             [--tmf-log ../shared/data/dtof/tmf8829-ams-log/…json.gz] [--json out.json]
+    python bench/fidelity.py [--flights DIR ...] [--repeats 8] [--no-cv] [--tmf-log PATH] [--json out.json]
 """
 
 from __future__ import annotations
@@ -21,51 +25,104 @@ import dataclasses
 import gzip
 import json
 import math
+import time
 from pathlib import Path
 
 import numpy as np
 
 import dtofsim
-from dtofsim.fit.fit import _sim_ranges, plane_frame, simulate_log
-from dtofsim.fit.logs import read_eth_matrix_tof
+from dtofsim.fit.crossval import judge
+from dtofsim.fit.fit import fit_profile, predicted_stats
+from dtofsim.fit.logs import concat_logs, read_eth_matrix_tof
+from dtofsim.fit.replay import plane_frame
 from dtofsim.fit.report import comparison_table
+from dtofsim.fit.scene import ETH_PANEL, calibrate_setup
 from dtofsim.fit.stats import bin_edges, bin_stats, robust_sigma
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "dtof"
-FLIGHT = DATA / "vl53l5cx-eth-matrix-tof" / "Approach" / "A0"
+APPROACH = DATA / "vl53l5cx-eth-matrix-tof" / "Approach"
 TMF_LOG = DATA / "tmf8829-ams-log" / "tmf8829_log_1770799073.json.gz"
+CRITERIA = {"min_frames": 10, "valid_tol": 0.15, "sigma_ratio": 1.5}
 
 
-def vl53l5cx_check(flight: Path, reflectance: float, frames_per_bin: int) -> dict:
-    log = read_eth_matrix_tof(flight)
-    edges = bin_edges(0.5, 4.0, 0.5)
-    real = bin_stats(log, edges)
+def _flights(paths: list[Path] | None) -> list[Path]:
+    if paths:
+        return [Path(p) for p in paths]
+    return sorted(p for p in APPROACH.iterdir() if (p / "state_ToF.csv").is_file()) if APPROACH.is_dir() else []
+
+
+def _verdicts(real: list, pred: list) -> tuple[list[str], list[dict]]:
+    marks, rows = [], []
+    for r, p in zip(real, pred, strict=True):
+        v = judge(r, p, **CRITERIA)
+        marks.append("" if v is None else ("ok" if v["ok"] else "MISSED"))
+        if v is not None:
+            rows.append(v)
+    return marks, rows
+
+
+def leave_one_flight_out(flights: list[Path], repeats: int, reflectance: float) -> dict:
+    """Part 1: the cross-validated figure."""
+    edges = bin_edges()
+    base = dtofsim.load_profile("vl53l5cx")
+    out: dict = {"flights": [str(f) for f in flights], "folds": []}
+    ok = judged = 0
+    print(f"\n1. leave one flight out ({len(flights)} flights; setup and profile fitted on the others, "
+          f"{repeats} replays of the one left out)")
+    for k, held in enumerate(flights):
+        t0 = time.time()
+        others = [f for j, f in enumerate(flights) if j != k]
+        setup = calibrate_setup([read_eth_matrix_tof(f, target_reflectance=reflectance) for f in others], ETH_PANEL)
+        train = concat_logs([read_eth_matrix_tof(f, panel=setup, target_reflectance=reflectance) for f in others])
+        res = fit_profile(train, base, target_reflectance=reflectance, report_repeats=1)
+        test = read_eth_matrix_tof(held, panel=setup, target_reflectance=reflectance)
+        real = bin_stats(test, edges)
+        pred = predicted_stats(res.profile, test, edges, repeats=repeats, seed=11, target_reflectance=reflectance)[0]
+        marks, rows = _verdicts(real, pred)
+        ok += sum(r["ok"] for r in rows)
+        judged += len(rows)
+        print(f"\n{held.name} left out ({time.time() - t0:.0f} s): setup width {setup.width_m:.3f} m, y offset "
+              f"{setup.y_offset_m:+.3f} m, mount yaw {setup.mount_yaw_deg:+.2f}°, pitch {setup.mount_pitch_deg:+.2f}°; "
+              "fitted on the others: " + ", ".join(f"{key} = {v:.4g}" for key, v in res.fitted.items()))
+        if res.conditions:
+            print("  conditions: " + ", ".join(f"{key} = {v}" for key, v in res.conditions.items()))
+        print(comparison_table(real, pred, marks), end="")
+        out["folds"].append({"held_out": str(held), "setup": dataclasses.asdict(setup), "fitted": res.fitted,
+                             "conditions": res.conditions, "verdicts": rows,
+                             "bins": [{"real": r.as_dict(), "predicted": p.as_dict()} for r, p in zip(real, pred, strict=True)]})
+    share = ok / judged if judged else math.nan
+    print(f"\nleave-one-flight-out: {ok} of {judged} flight-bins (≥ {CRITERIA['min_frames']} real frames) within "
+          f"±{CRITERIA['valid_tol']} valid fraction and σ ×{CRITERIA['sigma_ratio']} ({100 * share:.0f} %); "
+          f"goal ≥ 90 %: {'met' if share >= 0.9 else 'NOT met'}")
+    out.update({"ok": ok, "judged": judged, "share": share, "goal_met": bool(share >= 0.9)})
+    return out
+
+
+def shipped_on_flights(flights: list[Path], repeats: int, reflectance: float) -> dict:
+    """Part 2: the shipped profile on every flight, and the shot-noise-only baseline."""
+    edges = bin_edges()
     prof = dtofsim.load_profile("vl53l5cx")
     shot_only = dataclasses.replace(prof, noise=dataclasses.replace(prof.noise, enabled=False),
-                                    firmware=dataclasses.replace(prof.firmware, enabled=False))
-    ranges, zones = _sim_ranges(log, real, frames_per_bin)
-    out: dict = {"flight": str(flight), "lag_ms": log.lag_ms, "note": log.note, "profiles": {}}
-    print(f"VL53L5CX vs {flight.name}: {log.note}")
+                                    firmware=dataclasses.replace(prof.firmware, enabled=False),
+                                    conditions=type(prof.conditions)())
+    out: dict = {}
+    print("\n2. the shipped vl53l5cx (the joint fit of these flights: in-sample) and the shot-noise-only baseline")
     for name, p in (("shipped vl53l5cx", prof), ("baseline: shot noise only", shot_only)):
-        sim = bin_stats(simulate_log(p, ranges, zones, reflectance, seed=1), edges, min_frames=1, min_records=1)
-        rows, ok_all = [], True
-        for r, s in zip(real, sim, strict=True):
-            if not r.enough:
-                continue
-            dv = s.valid_fraction - r.valid_fraction
-            ratio = s.sigma_m / r.sigma_m if r.sigma_m > 0 else math.nan
-            ok = abs(dv) <= 0.10 and (1 / 1.5) <= ratio <= 1.5
-            ok_all &= ok
-            rows.append({"bin": [r.lo_m, r.hi_m], "frames": r.frames, "valid_real": r.valid_fraction,
-                         "valid_sim": s.valid_fraction, "sigma_real_m": r.sigma_m, "sigma_sim_m": s.sigma_m,
-                         "sigma_ratio": ratio, "ok": ok})
-        print(f"\n{name}:")
-        print(comparison_table(real, sim), end="")
-        for row in rows:
-            print(f"  {row['bin'][0]:.1f}–{row['bin'][1]:.1f} m: Δvalid {row['valid_sim'] - row['valid_real']:+.2f}, "
-                  f"σ sim/real {row['sigma_ratio']:.2f}  {'ok' if row['ok'] else 'MISSED'}")
-        print(f"  goal (valid ±0.10, σ ×1.5 in every bin with ≥ 5 frames): {'met' if ok_all else 'NOT met'}")
-        out["profiles"][name] = {"bins": rows, "goal_met": ok_all}
+        ok = judged = 0
+        rows_all = {}
+        for f in flights:
+            log = read_eth_matrix_tof(f, target_reflectance=reflectance)
+            real = bin_stats(log, edges)
+            pred = predicted_stats(p, log, edges, repeats=repeats, seed=21, target_reflectance=reflectance)[0]
+            marks, rows = _verdicts(real, pred)
+            ok += sum(r["ok"] for r in rows)
+            judged += len(rows)
+            rows_all[f.name] = rows
+            if name.startswith("shipped"):
+                print(f"\n{name} on {f.name}: {log.note}")
+                print(comparison_table(real, pred, marks), end="")
+        print(f"  {name}: {ok} of {judged} flight-bins within the tolerances")
+        out[name] = {"ok": ok, "judged": judged, "verdicts": rows_all}
     return out
 
 
@@ -108,7 +165,7 @@ def tmf8829_check(path: Path, seeds: int) -> dict:
             s_sig.append(np.array([robust_sigma(rng[:, k]) for k in range(zones.size)]))
     sim_h, sim_sig = np.concatenate(s_h), np.concatenate(s_sig)
     rows = []
-    print(f"\nTMF8829 vs its log ({len(frames)} frames, {int(keep.sum())} zones at ≥ 1 m found in > 90 % of frames): "
+    print(f"\n3. TMF8829 vs its log ({len(frames)} frames, {int(keep.sum())} zones at ≥ 1 m found in > 90 % of frames): "
           "frame-to-frame robust σ by net peak height (log distances are whole mm)")
     print("  peak counts/bin   zones real   σ real mm   σ sim mm   ratio")
     for lo, hi in ((100, 300), (300, 600), (600, 1200), (1200, 5000)):
@@ -124,17 +181,22 @@ def tmf8829_check(path: Path, seeds: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--flight", type=Path, default=FLIGHT, help="ETH Matrix-ToF flight folder")
+    ap.add_argument("--flights", type=Path, nargs="*", default=None,
+                    help="ETH Matrix-ToF flight folders (default: every one under ../shared/…/Approach)")
     ap.add_argument("--reflectance", type=float, default=0.45, help="panel reflectance (ETH wooden panel ≈ 0.45)")
-    ap.add_argument("--frames-per-bin", type=int, default=96, help="simulated frames per range bin")
+    ap.add_argument("--repeats", type=int, default=8, help="replays of each flight (one sequence each)")
+    ap.add_argument("--no-cv", action="store_true", help="skip the leave-one-flight-out part (the slow one)")
     ap.add_argument("--tmf-log", type=Path, default=TMF_LOG, help="ams TMF8829 JSON log")
     ap.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
     args = ap.parse_args()
-    out = {}
-    if args.flight.is_dir():
-        out["vl53l5cx"] = vl53l5cx_check(args.flight, args.reflectance, args.frames_per_bin)
+    out: dict = {}
+    flights = _flights(args.flights)
+    if len(flights) >= 2:
+        if not args.no_cv:
+            out["leave_one_flight_out"] = leave_one_flight_out(flights, args.repeats, args.reflectance)
+        out["shipped"] = shipped_on_flights(flights, args.repeats, args.reflectance)
     else:
-        print(f"skipped the VL53L5CX check: no flight folder {args.flight}")
+        print(f"skipped the VL53L5CX check: fewer than 2 flight folders ({APPROACH})")
     if args.tmf_log.is_file():
         out["tmf8829"] = tmf8829_check(args.tmf_log, seeds=26)
     else:
@@ -142,7 +204,7 @@ def main() -> None:
     if args.json:
         from dtofsim.atomic import atomic_write_text
 
-        atomic_write_text(args.json, json.dumps(out, indent=1) + "\n")
+        atomic_write_text(args.json, json.dumps(out, indent=1, default=float) + "\n")
 
 
 if __name__ == "__main__":

@@ -1,11 +1,18 @@
 """Simulation speed: frames/s per shipped profile at 640×480, histograms and all components on.
 
 Prints, for each profile, `dtofsim.simulate(..., preset="depthor++", keep_histogram=True)` frames/s
-on one core, beside a plain per-zone loop (the same physics written zone by zone, as research code
-usually does) measured in the same run, and the ratio. Targets (issue 2): ≥ 200 frames/s for
-`l515-30x40`, and ≥ 10× the per-zone loop.
+on one core with the profile's firmware rules as shipped (the VL53L5CX's `consecutive`, ST status
+10, included), beside two baselines measured in the same run in alternating rounds:
 
-    python bench/simulate.py [--frames 200] [--json out.json]
+- "today": the simulator as it was at commit TODAY_REF (before issue 21), extracted with
+  `git archive` into a temporary package and imported beside the current one, each with the
+  shipped profile of its own commit (nothing of it is copied into the repository);
+- a plain per-zone loop (the same physics written zone by zone, as research code usually does).
+
+Targets: vl53l5cx ≥ 350 and l515-30x40 ≥ 200 frames/s (issue 21; 262 and 177 before it), and
+≥ 10× the per-zone loop (issue 2).
+
+    python bench/simulate.py [--frames 40] [--no-today] [--json out.json]
 """
 
 from __future__ import annotations
@@ -16,8 +23,14 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # one core, as the target says
 
 import argparse
+import importlib
 import json
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
@@ -78,6 +91,38 @@ def per_zone_loop(frame: dtofsim.Frame, profile: dtofsim.SensorProfile, rng: np.
     return out
 
 
+TODAY_REF = "b24d4ac"  # main before issue 21 (conditions, motion, the joint VL53L5CX fit)
+REPO = Path(__file__).resolve().parent.parent
+TARGETS = {"vl53l5cx": 350.0, "l515-30x40": 200.0}
+
+
+def today_package(tmp: Path) -> Any:
+    """Import dtofsim as of TODAY_REF as the package `_today_dtofsim` (its relative imports stay
+    inside it); returns the module."""
+    root = tmp / "_today_dtofsim"
+    try:
+        data = subprocess.run(["git", "-C", str(REPO), "archive", TODAY_REF, "dtofsim"], check=True,
+                              capture_output=True).stdout
+    except (subprocess.CalledProcessError, FileNotFoundError) as exc:
+        raise SystemExit(f"bench/simulate.py: cannot read dtofsim at {TODAY_REF} with git (a git checkout is "
+                         f"needed for the 'today' baseline; --no-today skips it): {exc}") from exc
+    subprocess.run(["tar", "-x", "-C", str(tmp)], input=data, check=True)
+    (tmp / "dtofsim").rename(root)
+    sys.path.insert(0, str(tmp))
+    return importlib.import_module("_today_dtofsim")
+
+
+def today_profile(pkg: Any, name: str) -> Any:
+    """The shipped profile `name` as it was at TODAY_REF, loaded by that commit's own loader."""
+    text = subprocess.run(["git", "-C", str(REPO), "show", f"{TODAY_REF}:sensors/{name}.toml"], check=True,
+                          capture_output=True, text=True).stdout
+    return importlib.import_module("_today_dtofsim.profile").profile_from_toml_text(text, f"{TODAY_REF}:sensors/{name}.toml")
+
+
+def today_frame(pkg: Any, frame: dtofsim.Frame) -> Any:
+    return pkg.Frame(rgb=frame.rgb, depth=frame.depth, intrinsics=frame.intrinsics)
+
+
 def _run(fn, n: int, start: int) -> float:
     t = time.process_time()
     for i in range(start, start + n):
@@ -85,36 +130,54 @@ def _run(fn, n: int, start: int) -> float:
     return time.process_time() - t
 
 
-def interleaved_rates(fast, n_fast: int, slow, n_slow: int, repeats: int = 7) -> tuple[float, float]:
-    """Best-of-`repeats` frames/s of two functions, timed alternately in CPU time of this process,
-    so both see the same machine conditions (like timeit, the best run is the least disturbed)."""
-    fast(0)
-    slow(0)  # warm-up (caches, imports)
-    best_fast = best_slow = float("inf")
+def interleaved_rates(fns: list, counts: list[int], repeats: int = 7) -> list[float]:
+    """Best-of-`repeats` frames/s of each function, timed in turn round after round in CPU time of
+    this process, so all see the same machine conditions (like timeit, the best run is the least
+    disturbed)."""
+    for fn in fns:
+        fn(0)  # warm-up (caches, imports)
+    best = [float("inf")] * len(fns)
     for r in range(repeats):
-        best_fast = min(best_fast, _run(fast, n_fast, r * n_fast))
-        best_slow = min(best_slow, _run(slow, n_slow, r * n_slow))
-    return n_fast / best_fast, n_slow / best_slow
+        for k, (fn, n) in enumerate(zip(fns, counts, strict=True)):
+            best[k] = min(best[k], _run(fn, n, r * n))
+    return [n / b for n, b in zip(counts, best, strict=True)]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--frames", type=int, default=40, help="frames per timed run (best of 7, interleaved with the loop)")
+    ap.add_argument("--frames", type=int, default=40, help="frames per timed run (best of 7, interleaved)")
+    ap.add_argument("--no-today", action="store_true", help=f"skip the baseline at {TODAY_REF}")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     frame = test_frame()
     results = []
-    print(f"simulate, 640×480, preset depthor++ (od, sr, ce, ra) with histograms, one core, best of 7 interleaved runs of {args.frames} frames")
-    print(f"{'profile':16s} {'zones':>6s} {'bins':>5s} {'frames/s':>9s} {'loop f/s':>9s} {'ratio':>6s}")
+    tmp = tempfile.TemporaryDirectory()
+    today = None if args.no_today else today_package(Path(tmp.name))
+    print(f"simulate, 640×480, preset depthor++ (od, sr, ce, ra) with histograms and the shipped firmware rules, one core, "
+          f"best of 7 interleaved runs of {args.frames} frames" + ("" if today is None else f"; today = {TODAY_REF}"))
+    print(f"{'profile':16s} {'zones':>6s} {'bins':>5s} {'frames/s':>9s} {'today f/s':>9s} {'×today':>7s} "
+          f"{'loop f/s':>9s} {'×loop':>6s}  target")
     for name in dtofsim.list_profiles():
         prof = dtofsim.load_profile(name)
         rng = np.random.default_rng(0)
-        fps, loop = interleaved_rates(
-            lambda i, p=prof: dtofsim.simulate(frame, p, seed=0, sample_id=i, preset="depthor++", keep_histogram=True),
-            args.frames, lambda i, p=prof, g=rng: per_zone_loop(frame, p, g), max(3, args.frames // 10))
+        fns = [lambda i, p=prof: dtofsim.simulate(frame, p, seed=0, sample_id=i, preset="depthor++", keep_histogram=True),
+               lambda i, p=prof, g=rng: per_zone_loop(frame, p, g)]
+        counts = [args.frames, max(3, args.frames // 10)]
+        if today is not None:
+            old_prof, old_frame = today_profile(today, name), today_frame(today, frame)
+            fns.append(lambda i, p=old_prof, f=old_frame: today.simulate(f, p, seed=0, sample_id=i, preset="depthor++",
+                                                                         keep_histogram=True))
+            counts.append(args.frames)
+        rates = interleaved_rates(fns, counts)
+        fps, loop = rates[0], rates[1]
+        old = rates[2] if today is not None else float("nan")
+        target = TARGETS.get(name)
+        verdict = "" if target is None else f"≥ {target:g}: {'met' if fps >= target else 'NOT met'}"
         results.append({"profile": name, "zones": prof.rows * prof.cols, "bins": prof.histogram.bins,
-                        "frames_per_s": fps, "loop_frames_per_s": loop, "ratio": fps / loop})
-        print(f"{name:16s} {prof.rows * prof.cols:6d} {prof.histogram.bins:5d} {fps:9.1f} {loop:9.1f} {fps / loop:6.1f}×")
+                        "frames_per_s": fps, "today_frames_per_s": old, "ratio_today": fps / old,
+                        "loop_frames_per_s": loop, "ratio": fps / loop, "target_frames_per_s": target})
+        print(f"{name:16s} {prof.rows * prof.cols:6d} {prof.histogram.bins:5d} {fps:9.1f} {old:9.1f} {fps / old:6.2f}× "
+              f"{loop:9.1f} {fps / loop:5.1f}×  {verdict}")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(results, fh, indent=2)
