@@ -77,7 +77,8 @@ def leave_one_flight_out(flights: list[Path], repeats: int, reflectance: float) 
         res = fit_profile(train, base, target_reflectance=reflectance, report_repeats=1)
         test = read_eth_matrix_tof(held, panel=setup, target_reflectance=reflectance)
         real = bin_stats(test, edges)
-        pred = predicted_stats(res.profile, test, edges, repeats=repeats, seed=11, target_reflectance=reflectance)[0]
+        pred = predicted_stats(res.profile, test, edges, repeats=repeats, seed=11, target_reflectance=reflectance,
+                               zone_gains=res.scene_gains)[0]
         marks, rows = _verdicts(real, pred)
         ok += sum(r["ok"] for r in rows)
         judged += len(rows)

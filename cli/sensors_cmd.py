@@ -84,9 +84,10 @@ def check(path: str) -> None:
 @click.option("--zone-offsets/--no-zone-offsets", default=False, show_default=True,
               help="Write the spread of per-zone offsets as the fixed noise.zone_offset_m (else it stays in the "
               "random floor); the offsets themselves go to --json either way.")
-@click.option("--zone-gains/--no-zone-gains", default=True, show_default=True,
-              help="Fit each captured zone's own photon budget and write their ratios as zones.gain (the device's "
-              "per-zone optical gain).")
+@click.option("--zone-gains", type=click.Choice(["scene", "profile", "off"]), default="scene", show_default=True,
+              help="Fit each captured zone's own photon budget: 'scene' takes their ratios as the target's (a "
+              "non-uniform target; used in the replays and reported, not written), 'profile' as the device's "
+              "(written as zones.gain), 'off' fits none.")
 @click.option("--cv", is_flag=True, default=False,
               help="Also validate leave-one-capture-out: fit on the other captures, predict the one left out, print "
               "the same table per capture and the share of bins (≥ 10 real frames) within ±0.15 valid and σ ×1.5.")
@@ -95,7 +96,7 @@ def check(path: str) -> None:
 @click.option("--repeats", type=click.IntRange(1, 64), default=8, show_default=True,
               help="Simulated replays of each capture for the tables (each one sequence with its own conditions).")
 def fit(captures: tuple[str, ...], base_name: str, out_path: str, fmt: str | None, target_reflectance: float,
-        report_path: str | None, json_path: str | None, min_frames: int, zone_offsets: bool, zone_gains: bool,
+        report_path: str | None, json_path: str | None, min_frames: int, zone_offsets: bool, zone_gains: str,
         cv: bool, cv_min_frames: int, repeats: int) -> None:
     """Fit a profile to real CAPTURES with a reference range jointly, then compare real and simulated.
 
@@ -111,13 +112,13 @@ def fit(captures: tuple[str, ...], base_name: str, out_path: str, fmt: str | Non
     try:
         log = read_log(list(captures), fmt, base.rows, base.cols)
         _fit_zone_log(log, base, out_path, target_reflectance, report_path, json_path, min_frames,
-                      {"fit_zone_offsets": zone_offsets, "fit_zone_gains": zone_gains}, cv, cv_min_frames, repeats)
+                      {"fit_zone_offsets": zone_offsets, "zone_gains": zone_gains}, cv, cv_min_frames, repeats)
     except LogError as exc:
         raise library_error(exc, {"fmt": "--format"}) from None
 
 
 def _fit_zone_log(log, base, out_path: str, target_reflectance: float, report_path: str | None,
-                  json_path: str | None, min_frames: int, options: dict[str, bool], cv: bool, cv_min_frames: int,
+                  json_path: str | None, min_frames: int, options: dict, cv: bool, cv_min_frames: int,
                   repeats: int) -> None:
     """`sensors fit` for captures read as zone logs with a reference (`dtofsim.fit.logs`)."""
     import json
@@ -130,7 +131,7 @@ def _fit_zone_log(log, base, out_path: str, target_reflectance: float, report_pa
     res = fit_profile(log, base, target_reflectance=target_reflectance, min_frames=min_frames,
                       report_repeats=repeats, **options)
     atomic_write_text(out_path, res.toml_text)
-    for note, name in zip(log.note.split("; ") if len(log.capture_names) > 1 else [log.note], log.capture_names,
+    for note, name in zip(log.note.split(" | ") if len(log.capture_names) > 1 else [log.note], log.capture_names,
                           strict=False):
         click.echo(f"read {name}: {note}")
     click.echo("fitted (all captures jointly): " + ", ".join(f"{k} = {v:.4g}" for k, v in res.fitted.items()))
@@ -141,6 +142,11 @@ def _fit_zone_log(log, base, out_path: str, target_reflectance: float, report_pa
         click.echo(f"status 10 with a {row['previous']} in the previous frame, motion {row['motion_m'][0]:g}–"
                    f"{row['motion_m'][1]:g} m/frame: {row['status10_fraction']:.3f} of {row['records']} records")
     click.echo(f"valid-but-wrong returns: {res.wrong_fraction:.3f} of valid (anomalies; they calibrate realism.ra)")
+    if res.scene_gains:
+        zs = sorted(set(int(z) for z in log.zone))
+        click.echo("per-zone gains of the target as each zone sees it (replays only): "
+                   + ", ".join(f"{z}: {res.scene_gains[z]:.3g}" for z in zs))
+    click.echo(f"frames dropped whole where the replay surely sees the target: {res.dropped_frames:.3f}")
     if len(res.captures) > 1:
         for c in res.captures:
             own = ", ".join(f"{k} = {v:.4g}" for k, v in c.own.items())

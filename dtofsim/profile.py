@@ -358,6 +358,10 @@ def _cross_check(p: SensorProfile, where: str) -> None:
         raise ProfileError(f"{where}: field 'range.min_m': {p.range.min_m} must be below range.max_m = {p.range.max_m}")
     check_ordered_pairs(where, "conditions.", p.conditions,
                         ("signal_range", "ambient_range", "floor_range_m", "bias_range_m", "motion_m"))
+    lo, hi = p.conditions.floor_range_m
+    if p.conditions.floor_sigma_m > 0 and not lo <= p.noise.floor_m <= hi:
+        raise ProfileError(f"{where}: field 'noise.floor_m': {p.noise.floor_m} m lies outside conditions.floor_range_m "
+                           f"= [{lo}, {hi}], which would clip every sequence's floor; move the bounds with the floor")
     for name, cls in COMPONENTS.items():
         cls.check(getattr(p.realism, name), where)
 

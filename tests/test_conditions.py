@@ -76,7 +76,7 @@ def test_one_draw_per_sequence_seed_zero_included() -> None:
 
 
 def test_conditions_act_on_budget_ambient_bias_and_floor() -> None:
-    prof = _nominal(BASE)
+    prof = _nominal(BASE).replace(photons__signal_at_1m=2158.0)  # 3.2 m near the detection threshold
     frame = plane_frame(3.2, 0.45, prof)
 
     def run(cond: Conditions | None, n: int = 30):

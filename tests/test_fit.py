@@ -74,8 +74,8 @@ def test_fit_recovers_a_known_sensor(tmp_path: Path) -> None:
     """A log simulated from a profile with known budget and noise floor: the fit, started from a
     base with other values, lands near them and its simulation matches the log."""
     base = dtofsim.load_profile("vl53l5cx")
-    truth = base.replace(photons__signal_at_1m=1500.0, noise__floor_m=0.03, noise__growth=0.0,
-                         noise__frame_drift_m=0.0, noise__bias_m=0.0, noise__gain=0.0)
+    truth = base.replace(conditions=type(base.conditions)(), photons__signal_at_1m=1500.0, noise__floor_m=0.03,
+                         noise__growth=0.0, noise__frame_drift_m=0.0, noise__bias_m=0.0, noise__gain=0.0)
     ranges = np.repeat(np.linspace(0.6, 3.9, 12), 5)
     log = simulate_log(truth, ranges, CENTRE, 0.45, seed=7)
     _write_csv(tmp_path / "log.csv", log)
@@ -86,15 +86,16 @@ def test_fit_recovers_a_known_sensor(tmp_path: Path) -> None:
     assert np.hypot(res.fitted["noise.floor_m"], res.fitted["noise.frame_drift_m"]) == pytest.approx(0.03, rel=0.3)
     for r, s in zip(res.real, res.sim, strict=True):
         if r.enough:
-            assert abs(r.valid_fraction - s.valid_fraction) <= 0.15
+            assert abs(r.valid_fraction - s.valid_fraction) <= 0.15 + 1e-9  # 0.55 − 0.4 is 0.15000000000000002
     prof = profile_from_toml_text(res.toml_text)
     assert prof.noise.enabled and prof.toml_text.startswith("# Fitted by `dtofsim sensors fit`")
 
 
 def _capture(tmp_path: Path, name: str, budget: float, seed: int, bias_m: float = 0.0):
     """A synthetic capture of a plane approach, written in the csv format and read back."""
-    truth = dtofsim.load_profile("vl53l5cx").replace(photons__signal_at_1m=budget, noise__floor_m=0.02,
-                                                      noise__frame_drift_m=0.0, noise__bias_m=bias_m, noise__gain=0.0)
+    base = dtofsim.load_profile("vl53l5cx")
+    truth = base.replace(conditions=type(base.conditions)(), photons__signal_at_1m=budget, noise__floor_m=0.02,
+                         noise__frame_drift_m=0.0, noise__bias_m=bias_m, noise__gain=0.0)
     log = simulate_log(truth, np.repeat(np.linspace(0.8, 3.8, 7), 8), CENTRE, 0.45, seed=seed)
     _write_csv(tmp_path / f"{name}.csv", log)
     return read_csv_log(tmp_path / f"{name}.csv", 8, 8)
@@ -104,7 +105,7 @@ def test_joint_fit_reports_per_capture_and_estimates_conditions(tmp_path: Path) 
     """Two captures of one device in two conditions (photon budgets 1200 and 2600): fitted jointly,
     each capture's own budget follows its truth, their spread becomes the signal distribution of
     `[conditions]`, the tables come per capture and pooled, and the written TOML loads; with one
-    capture the conditions are left alone."""
+    capture the conditions' widths are left alone and the floor's bounds move with the floor."""
     dim, bright = _capture(tmp_path, "dim", 1200.0, 1), _capture(tmp_path, "bright", 2600.0, 2)
     log = concat_logs([dim, bright])
     assert list(log.capture_names) == [dim.source, bright.source] and set(log.captures) == {0, 1}
@@ -119,7 +120,11 @@ def test_joint_fit_reports_per_capture_and_estimates_conditions(tmp_path: Path) 
     assert len(res.captures) == 2 and len(res.sim) == len(res.real)
     single = fit_profile(dim, base, edges=bin_edges(0.5, 4.0, 0.5), frames_per_bin=8, report_repeats=1)
     assert single.conditions == {}
-    assert profile_from_toml_text(single.toml_text).conditions == base.conditions
+    kept = profile_from_toml_text(single.toml_text)
+    shift = kept.noise.floor_m - base.noise.floor_m
+    assert dataclasses.replace(kept.conditions, floor_range_m=base.conditions.floor_range_m) == base.conditions
+    assert kept.conditions.floor_range_m == pytest.approx([max(b + shift, 0.0) for b in base.conditions.floor_range_m],
+                                                          abs=1e-6)
 
 
 def test_cross_validation_cli_and_verdicts(tmp_path: Path) -> None:
@@ -237,7 +242,7 @@ def test_cli_fit_on_a0(shared_data: Path, tmp_path: Path) -> None:
     res = CliRunner().invoke(main, ["sensors", "fit", str(shared_data / A0), "--base", "vl53l5cx", "--out", str(out),
                                     "--json", str(js), "--report", str(png)])
     assert res.exit_code == 0, res.output
-    assert "clock lag" in res.output and "valid real" in res.output
+    assert "zones [27, 28, 35, 36], lag " in res.output and "valid real" in res.output
     prof = dtofsim.load_profile(out)
     assert 0.005 <= prof.noise.floor_m <= 0.03
     summary = json.loads(js.read_text())

@@ -100,7 +100,8 @@ def cross_validate(log: ZoneLog, base: SensorProfile, *, repeats: int = 8, min_f
         others = concat_logs([p for j, p in enumerate(parts) if j != i])
         res = fit_profile(others, base, edges=edges, report_repeats=1, **fit_kwargs)
         real = predicted_real(part, edges, fit_kwargs)
-        pred = predicted_stats(res.profile, part, edges, repeats=repeats, seed=seed + 7, target_reflectance=reflectance, **kw)[0]
+        pred = predicted_stats(res.profile, part, edges, repeats=repeats, seed=seed + 7, target_reflectance=reflectance,
+                               zone_gains=res.scene_gains, **kw)[0]
         held.append(HeldOut(part.capture_names[0], real, pred, res))
     return CrossValidation(held, {"min_frames": min_frames_judged, "valid_tol": valid_tol, "sigma_ratio": sigma_ratio})
 

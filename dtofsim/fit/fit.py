@@ -9,12 +9,12 @@ no longer fills the zones, a tilted drone, the reference's timing error) is not 
 
 1. `photons.signal_at_1m` (the photon budget, for targets of `target_reflectance`) so that the
    replays are valid as often as the device was, over all cells with enough frames;
-   then, with several zones selected, each zone's own budget: their ratios are the device's
-   per-zone optical gains (`zones.gain`; the five ETH flights agree on them);
+   then, with several zones selected, each zone's own budget: their ratios are per-zone gains,
+   of the target as each zone sees it (`zone_gains="scene"`: a non-uniform target, such as the
+   ETH panel, a light board between dark posts; used in the replays, not written) or of the
+   device (`"profile"`: written as `zones.gain`);
 2. `noise.bias_m` and `noise.gain`: the median residual per cell less the replay's own (the
    geometry's), fitted as bias + gain·range;
-0. `firmware.frame_dropout`: frames the device dropped whole where the replay surely sees the
-   target (`frame_dropout_rate`);
 3. `noise.frame_drift_m`: the per-frame shared residual beyond the replay's (which holds the
    reference's timing error); `noise.zone_offset_m` from the spread of per-zone medians;
 4. `noise.floor_m` and `noise.growth`: the real robust σ² per cell less the replay's (shot noise,
@@ -25,7 +25,9 @@ no longer fills the zones, a tilted drone, the reference's timing error) is not 
    the distributions drawn once per sequence (docs/PROFILES.md §1.11); the range of the captures'
    own motion per frame is `conditions.motion_m`.
 
-Valid-but-wrong returns are counted apart (they calibrate `ra`, not the noise) and reported.
+Valid-but-wrong returns are counted apart (they calibrate `ra`, not the noise) and reported, as
+are the frames the device dropped whole where the replay surely sees the target
+(`frame_dropout_rate`: in the ETH flights only within 0.75 m of the panel, so not fitted as a rate).
 ST's status 10 is analysed against the flights' motion per frame (`status10_table`).
 Leave-one-capture-out validation is `dtofsim.fit.crossval`.
 """
@@ -63,11 +65,15 @@ def _per_capture(log: ZoneLog, edges: np.ndarray, **kw: Any) -> list[list[BinSta
 
 
 def predicted_stats(profile: SensorProfile, log: ZoneLog, edges: np.ndarray, *, repeats: int = 8, seed: int = 0,
-                    target_reflectance: float = 0.45, conditions: Any = "draw", **kw: Any) -> list[list[BinStats]]:
+                    target_reflectance: float = 0.45, conditions: Any = "draw", zone_gains: tuple[float, ...] = (),
+                    **kw: Any) -> list[list[BinStats]]:
     """What `profile` predicts for each capture of `log`: the capture replayed `repeats` times,
     each replay one sequence with its own draw of the conditions; per bin the mean over replays of
     the valid fraction, wrong share, σ and bias (each replay is one realisation, as the capture
-    is: σ is taken within a replay, never across replays with different biases)."""
+    is: σ is taken within a replay, never across replays with different biases). `zone_gains`: the
+    target's per-zone gains of a fit (`FitResult.scene_gains`), applied to these replays only."""
+    if zone_gains:
+        profile = _with(profile, zones__gain=tuple(zone_gains))
     sim = simulate_capture(profile, log, seed=seed, repeats=repeats, conditions=conditions,
                            target_reflectance=target_reflectance)
     rep = sim.frame // replay_span(log)
@@ -156,12 +162,15 @@ class FitResult:
     captures: list[CaptureFit] = field(default_factory=list)
     conditions: dict[str, Any] = field(default_factory=dict)
     status10: list[dict[str, Any]] = field(default_factory=list)
+    scene_gains: tuple[float, ...] = ()  # the target's per-zone gains (rows·cols), replays only
+    dropped_frames: float = 0.0  # share of frames dropped whole where the replay surely sees the target
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready summary (the `--json` output)."""
         return {"source": self.source, "profile": self.profile.name, "target_reflectance": self.target_reflectance,
                 "lag_ms": self.lag_ms, "wrong_fraction": self.wrong_fraction, "fitted": self.fitted,
-                "conditions": self.conditions, "status10": self.status10,
+                "conditions": self.conditions, "status10": self.status10, "scene_gains": list(self.scene_gains),
+                "dropped_frames": self.dropped_frames,
                 "zone_offsets_m": {str(k): v for k, v in self.zone_offsets_m.items()}, "note": self.note,
                 "bins": [{"real": r.as_dict(), "sim": s.as_dict()} for r, s in zip(self.real, self.sim, strict=True)],
                 "captures": [c.as_dict() for c in self.captures]}
@@ -380,13 +389,11 @@ class _Core:
 def _fit_core(log: ZoneLog, base: SensorProfile, cells: _Cells, edges: np.ndarray, reflectance: float, *,
               frames_per_bin: int, seed: int, kw: dict[str, Any], fit_zone_offsets: bool, min_records: int,
               min_frames: int = 5, fit_zone_gains: bool = True, iters: int = 12) -> _Core:
-    """Dropouts, budget, zone gains, bias, gain, drift, floor, growth (and zone offsets) of `log`
-    as one device in one condition."""
+    """Budget, zone gains, bias, gain, drift, floor, growth (and zone offsets) of `log` as one
+    device in one condition."""
     from scipy.optimize import nnls
 
     quiet = dataclasses.replace(base, noise=dataclasses.replace(base.noise, enabled=False))
-    dropout = frame_dropout_rate(log, quiet, reflectance, seed)
-    quiet = _with(quiet, firmware__frame_dropout=dropout)
     repeats = _repeats_for(cells, frames_per_bin)
     budget = _fit_budget(log, quiet, cells, edges, reflectance, repeats, seed, iters, kw)
     gains: tuple[float, ...] = tuple(base.zones.gain)
@@ -432,8 +439,7 @@ def _fit_core(log: ZoneLog, base: SensorProfile, cells: _Cells, edges: np.ndarra
         coef, _ = nnls(np.stack([np.ones(oky.sum()), r_b[oky] ** 2], axis=1), np.maximum(y[oky], 0.0))
         floor_m, growth = math.sqrt(coef[0]), math.sqrt(coef[1])
     fitted = {"photons.signal_at_1m": budget, "noise.floor_m": floor_m, "noise.growth": growth,
-              "noise.frame_drift_m": drift, "noise.bias_m": bias_m, "noise.gain": gain, "noise.zone_offset_m": zone_sd,
-              "firmware.frame_dropout": dropout}
+              "noise.frame_drift_m": drift, "noise.bias_m": bias_m, "noise.gain": gain, "noise.zone_offset_m": zone_sd}
     return _Core(fitted, gains, sim0, offsets, fitted_quiet)
 
 
@@ -456,7 +462,7 @@ def _own_values(log: ZoneLog, quiet: SensorProfile, cells: _Cells, sim0: list[Bi
                 edges: np.ndarray, reflectance: float, *, frames_per_bin: int, seed: int,
                 kw: dict[str, Any]) -> list[dict[str, float]]:
     """Each capture's own budget, floor and bias, with the joint fit's shape (zone gains, gain,
-    growth, drift, dropouts: `quiet`, the joint fit without noise) held, and the sampling variance
+    growth, drift: `quiet`, the joint fit without noise) held, and the sampling variance
     of each (`var_*`: what the capture's finite frames alone would spread them by): the samples the
     `[conditions]` widths are estimated from."""
     y = _noise_terms(cells, sim0, joint["noise.frame_drift_m"], joint["noise.zone_offset_m"])
@@ -501,17 +507,25 @@ def _own_values(log: ZoneLog, quiet: SensorProfile, cells: _Cells, sim0: list[Bi
 
 
 def _between(values: list[float], sampling: list[float]) -> float:
-    """σ between captures of `values`: the sample variance less the mean sampling variance of one
-    capture's estimate (0 when the captures differ no more than their own noise)."""
-    if len(values) < 2:
+    """σ between captures of `values` whose own sampling variances are `sampling`: the
+    DerSimonian–Laird random-effects estimate (weights 1/variance, so a capture whose data barely
+    constrain its value barely counts), 0 when the captures differ no more than their own noise."""
+    x = np.asarray(values, np.float64)
+    v = np.asarray(sampling, np.float64)
+    ok = np.isfinite(x) & np.isfinite(v) & (v > 0)
+    if ok.sum() < 2:
         return 0.0
-    var = float(np.var(values, ddof=1)) - float(np.mean([v for v in sampling if math.isfinite(v)] or [0.0]))
-    return math.sqrt(max(var, 0.0))
+    x, w = x[ok], 1.0 / v[ok]
+    mean = float(np.sum(w * x) / w.sum())
+    q = float(np.sum(w * (x - mean) ** 2))
+    denom = float(w.sum() - np.sum(w**2) / w.sum())
+    return math.sqrt(max((q - (x.size - 1)) / denom, 0.0)) if denom > 0 else 0.0
 
 
 def _conditions_from(own: list[dict[str, float]], joint: dict[str, float], log: ZoneLog) -> dict[str, Any]:
     """`[conditions]` widths from the captures' own values (the spread between captures beyond
-    their own sampling noise; bounds at ±3σ) and the captures' motion per frame (5th–95th percentile)."""
+    their own sampling noise, `_between`; bounds at ±3σ) and the captures' motion per frame
+    (5th–95th percentile)."""
     got = [o for o in own if o]
     cond: dict[str, Any] = {}
     if len(got) >= 2:
@@ -555,15 +569,15 @@ def status10_table(log: ZoneLog, steps_m: tuple[float, ...] = (0.0, 0.01, 0.03, 
 def fit_profile(log: ZoneLog, base: SensorProfile, *, target_reflectance: float = 0.45,
                 edges: np.ndarray | None = None, min_frames: int = 5, min_records: int = 20,
                 frames_per_bin: int = 12, report_repeats: int = 8, seed: int = 0,
-                fit_zone_offsets: bool = False, fit_conditions: bool = True, fit_zone_gains: bool = True,
+                fit_zone_offsets: bool = False, fit_conditions: bool = True, zone_gains: str = "scene",
                 wrong_m: float = 0.15, wrong_rel: float = 0.05) -> FitResult:
     """Fit `base`'s photon budget, range noise and conditions to the captures of `log` jointly
     (see the module docstring); `log` may hold one capture or several (`ZoneLog.capture`).
 
     `fit_zone_offsets` writes the spread of per-zone median offsets as `noise.zone_offset_m`
     (fixed per device); otherwise that spread stays part of the random floor. The per-zone
-    offsets are reported either way. `fit_zone_gains` fits each selected zone's own photon budget
-    and writes their ratios as the device's `zones.gain`. With one capture (or `fit_conditions=False`) the profile's
+    offsets are reported either way. `zone_gains` ("scene", "profile" or "off", see the module
+    docstring) decides where the selected zones' gains go. With one capture (or `fit_conditions=False`) the profile's
     `[conditions]` are left as they are. The result's per-capture and pooled tables are the fitted
     profile's predictions (`predicted_stats`, `report_repeats` replays per capture)."""
     if (log.rows, log.cols) != (base.rows, base.cols):
@@ -571,6 +585,8 @@ def fit_profile(log: ZoneLog, base: SensorProfile, *, target_reflectance: float 
                        f"{base.rows}×{base.cols}")
     if not 0.0 < target_reflectance <= 1.0:
         raise ValueError(f"target_reflectance: expected a value in (0, 1], got {target_reflectance!r}")
+    if zone_gains not in ("scene", "profile", "off"):
+        raise ValueError(f"zone_gains: expected 'scene', 'profile' or 'off', got {zone_gains!r}")
     edges = bin_edges() if edges is None else np.asarray(edges, np.float64)
     kw = {"wrong_m": wrong_m, "wrong_rel": wrong_rel}
     per_cap = _per_capture(log, edges, min_frames=min_frames, min_records=min_records, **kw)
@@ -582,7 +598,7 @@ def fit_profile(log: ZoneLog, base: SensorProfile, *, target_reflectance: float 
                        f"records in at least 2 bins; frames per bin: {counts})")
     core = _fit_core(log, base, cells, edges, target_reflectance, frames_per_bin=frames_per_bin, seed=seed, kw=kw,
                      fit_zone_offsets=fit_zone_offsets, min_records=min_records, min_frames=min_frames,
-                     fit_zone_gains=fit_zone_gains)
+                     fit_zone_gains=zone_gains != "off")
     fitted, sim0, offsets = core.fitted, core.sim0, core.offsets
     n_caps = len(log.capture_names)
     own: list[dict[str, float]] = [{} for _ in range(n_caps)]
@@ -596,16 +612,22 @@ def fit_profile(log: ZoneLog, base: SensorProfile, *, target_reflectance: float 
     n_valid = sum(b.records * b.valid_fraction for b in usable)
     wrong = sum(b.records * b.valid_fraction * (b.wrong_fraction if math.isfinite(b.wrong_fraction) else 0.0) for b in usable)
     wrong_fraction = float(wrong / n_valid) if n_valid else float("nan")
-    text = _fitted_toml(base, log, fitted, conditions, target_reflectance, wrong_fraction, status10, core.gains)
+    device_gains = core.gains if zone_gains == "profile" else tuple(base.zones.gain)
+    scene_gains = core.gains if zone_gains == "scene" and core.gains != tuple(base.zones.gain) else ()
+    dropped = frame_dropout_rate(log, core.quiet, target_reflectance, seed)
+    text = _fitted_toml(base, log, fitted, conditions, target_reflectance, wrong_fraction, status10, device_gains,
+                        scene_gains, dropped)
     prof = profile_from_toml_text(text, f"<fit of {base.name}>")
-    pred = predicted_stats(prof, log, edges, repeats=report_repeats, seed=seed + 1, target_reflectance=target_reflectance, **kw)
+    pred = predicted_stats(prof, log, edges, repeats=report_repeats, seed=seed + 1, target_reflectance=target_reflectance,
+                           zone_gains=scene_gains, **kw)
     pooled_real = bin_stats(log, edges, min_frames=min_frames, min_records=min_records, **kw)
     pooled_sim = [_pool([pred[c][b] for c in range(n_caps)], [per_cap[c][b] for c in range(n_caps)])
                   for b in range(len(edges) - 1)]
     caps = [CaptureFit(name, per_cap[c], pred[c], own[c]) for c, name in enumerate(log.capture_names)]
     return FitResult(profile=prof, toml_text=text, real=pooled_real, sim=pooled_sim, fitted=fitted, source=log.source,
                      target_reflectance=target_reflectance, lag_ms=log.lag_ms, wrong_fraction=wrong_fraction,
-                     zone_offsets_m=offsets, note=log.note, captures=caps, conditions=conditions, status10=status10)
+                     zone_offsets_m=offsets, note=log.note, captures=caps, conditions=conditions, status10=status10,
+                     scene_gains=scene_gains, dropped_frames=dropped)
 
 
 def _pool(sims: list[BinStats], reals: list[BinStats]) -> BinStats:
@@ -637,9 +659,18 @@ def _drop_provenance(text: str) -> str:
     return text
 
 
+def _shifted_floor_range(base: SensorProfile, floor_m: float) -> list[float]:
+    """`base`'s `conditions.floor_range_m` moved with its noise floor to `floor_m` (a fit that
+    keeps the base's conditions keeps their width about the new floor, not bounds that may
+    exclude it)."""
+    lo, hi = base.conditions.floor_range_m
+    shift = floor_m - base.noise.floor_m
+    return [round(max(lo + shift, 0.0), 6), round(max(hi + shift, 0.0), 6)]
+
+
 def _fitted_toml(base: SensorProfile, log: ZoneLog, fitted: dict[str, float], conditions: dict[str, Any],
                  reflectance: float, wrong_fraction: float, status10: list[dict[str, Any]],
-                 gains: tuple[float, ...] = ()) -> str:
+                 gains: tuple[float, ...] = (), scene_gains: tuple[float, ...] = (), dropped: float = 0.0) -> str:
     """The base profile's TOML with the fitted values set and a provenance comment on top (a
     base that was itself fitted loses its old provenance block)."""
     text = _drop_provenance(base.toml_text)
@@ -650,6 +681,8 @@ def _fitted_toml(base: SensorProfile, log: ZoneLog, fitted: dict[str, float], co
     if gains != tuple(base.zones.gain):
         text = set_toml_value(text, "zones", "gain", list(gains))
     names = [Path(n).name or n for n in log.capture_names]
+    if not conditions and base.conditions.floor_sigma_m > 0:
+        text = set_toml_value(text, "conditions", "floor_range_m", _shifted_floor_range(base, fitted["noise.floor_m"]))
     if conditions:
         for key, value in conditions.items():
             text = set_toml_value(text, "conditions", key, value)
@@ -660,9 +693,14 @@ def _fitted_toml(base: SensorProfile, log: ZoneLog, fitted: dict[str, float], co
             f"# base profile {base.name} (sha256 {base.sha256[:12]}), target reflectance {reflectance:g}"
             + (", each frame replayed as its sensor saw it (dtofsim.fit.replay):" if log.scene is not None else ":"),
             "# " + ", ".join(f"{k} = {v:.4g}" for k, v in fitted.items()) + "."]
+    zs = sorted(set(int(z) for z in log.zone))
     if gains != tuple(base.zones.gain) and gains:
-        zs = sorted(set(int(z) for z in log.zone))
-        prov.append("# Per-zone gains of the captured zones (zones.gain): " + ", ".join(f"{z}: {gains[z]:.3g}" for z in zs) + ".")
+        prov.append("# Per-zone gains of the device (zones.gain): " + ", ".join(f"{z}: {gains[z]:.3g}" for z in zs) + ".")
+    if scene_gains:
+        prov.append("# Per-zone gains of the target as the captured zones see it (used in the replays, not written): "
+                    + ", ".join(f"{z}: {scene_gains[z]:.3g}" for z in zs) + ".")
+    prov.append(f"# Frames dropped whole where the replay surely sees the target: {dropped:.3f} (not written as "
+                "firmware.frame_dropout).")
     if conditions:
         prov.append("# Conditions between captures (drawn once per sequence): "
                     + ", ".join(f"{k} = {_fmt(v)}" for k, v in conditions.items()) + ".")

@@ -146,7 +146,7 @@ def concat_logs(logs: list[ZoneLog]) -> ZoneLog:
     return ZoneLog(source=" + ".join(lg.source for lg in logs), rows=logs[0].rows, cols=logs[0].cols,
                    frame=np.concatenate(frames), zone=cat("zone"), range_m=cat("range_m"), valid=cat("valid"),
                    status=cat("status"), reference_m=cat("reference_m"), reflectance=cat("reflectance"),
-                   lag_ms=float(np.median(lags)) if lags else None, note="; ".join(lg.note for lg in logs if lg.note),
+                   lag_ms=float(np.median(lags)) if lags else None, note=" | ".join(lg.note for lg in logs),
                    capture=np.concatenate(capture), names=tuple(names), scene=scene, prev_status=prev)
 
 
