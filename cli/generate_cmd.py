@@ -4,11 +4,21 @@ from __future__ import annotations
 
 import shlex
 import sys
+from pathlib import Path
 from typing import Any
 
 import click
+from click.core import ParameterSource
 
-from .options import flag_message, library_error, parse_components, parse_resolution
+from .options import (
+    RegistryChoice,
+    compressions,
+    engines,
+    flag_message,
+    library_error,
+    parse_components,
+    parse_resolution,
+)
 
 VIEW_MODES = ("fixed", "jitter", "random")
 
@@ -21,8 +31,6 @@ FLAGS = {name: "--" + name.replace("_", "-") for name in (
 def _merge_config(ctx: click.Context, path: str) -> dict[str, Any]:
     """The options of the job file at `path`, each converted and checked as its flag would be, with
     the flags given on the command line taking precedence."""
-    from click.core import ParameterSource
-
     from dtofsim.generate.jobfile import load_job_file
 
     params = {p.name: p for p in ctx.command.params if isinstance(p, click.Option) and p.name not in (None, "config")}
@@ -31,6 +39,12 @@ def _merge_config(ctx: click.Context, path: str) -> dict[str, Any]:
         data = load_job_file(path, set(key_of.values()))
     except (ValueError, FileNotFoundError) as exc:
         raise click.UsageError(flag_message(exc, {"path": "--config"})) from exc
+    given = {name for name in params
+             if ctx.get_parameter_source(name) in (ParameterSource.COMMANDLINE, ParameterSource.ENVIRONMENT)}
+    if path.endswith(".json") and "out" in data and "out_dir" not in given:
+        # a manifest is a file anyone may hand over: its folder must not choose where we write
+        raise click.UsageError(f"{path}: resolved_job.out is {str(data['out'])[:200]!r}; an output folder "
+                               "taken from a manifest is not used: give --out")
     values = dict(ctx.params)
     for name, param in params.items():
         key = key_of[name]
@@ -85,7 +99,7 @@ def _command_line(ctx: click.Context) -> str:
               help="WxH of the frames [default: 640x480 for rendered sources, native for datasets].")
 @click.option("--shard-size", type=int, default=32, show_default=True, help="frames per shard file.")
 @click.option("--workers", type=int, default=1, show_default=True, help="parallel processes (local) or CPUs of a local Ray.")
-@click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True,
+@click.option("--engine", type=RegistryChoice(engines), default="local", show_default=True,
               help="local process pool, or one Ray task per shard.")
 @click.option("--address", default=None, help="Ray cluster address (with --engine ray); default starts a local Ray.")
 @click.option("--preset", default=None, help="simulation preset (dtofsim simulate --help lists them) [default: depthor++].")
@@ -93,7 +107,7 @@ def _command_line(ctx: click.Context) -> str:
               help="realism components on top of physics, e.g. od,sr,ce,ra ('none' for physics only); excludes --preset.")
 @click.option("--datasets-file", type=click.Path(dir_okay=False), default=None, help="datasets TOML for dataset sources.")
 @click.option("--resume", is_flag=True, help="finish an interrupted job in --out: keep verified shards, redo the rest.")
-@click.option("--compression", type=click.Choice(["blosc-lz4", "blosc-zstd", "gzip", "lzf", "none"]),
+@click.option("--compression", type=RegistryChoice(compressions),
               default="blosc-lz4", show_default=True, help="HDF5 filter for image-sized datasets.")
 @click.option("--no-histogram", is_flag=True, help="do not store per-zone histograms (zone_hist).")
 @click.option("--spp", type=int, default=None, help="samples per pixel for rendered sources [default: the renderer's].")
@@ -125,6 +139,10 @@ def generate(config, sensor, source, frames, seed, out_dir, resolution, shard_si
             where = f" or as `{name}` in {config}" if config else " (or in a job file given with --config)"
             raise click.UsageError(f"missing option --{name}: give it on the command line{where}")
 
+    if config is not None and ctx.get_parameter_source("out_dir") not in (
+            ParameterSource.COMMANDLINE, ParameterSource.ENVIRONMENT):
+        # the folder comes from the job file (relative to the file's own folder): say so before writing
+        click.echo(f"dtofsim generate: writing to {Path(out_dir).resolve()} (`out` in {config})", err=True)
     if preset is not None and components is not None:
         raise click.UsageError("--preset and --components are exclusive: --components selects the realism "
                                "components on top of the physical model of the default preset")

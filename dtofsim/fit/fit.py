@@ -12,7 +12,7 @@ no longer fills the zones, a tilted drone, the reference's timing error) is not 
    then, with several zones selected, each zone's own budget: their ratios are per-zone gains,
    of the target as each zone sees it (`zone_gains="scene"`: a non-uniform target, such as the
    ETH panel, a light board between dark posts; used in the replays, not written) or of the
-   device (`"profile"`: written as `zones.gain`);
+   device (`"profile"`: written as `zones.zone_gain`);
 2. `noise.bias_m` and `noise.gain`: the median residual per cell less the replay's own (the
    geometry's), fitted as bias + gain·range;
 3. `noise.frame_drift_m`: the per-frame shared residual beyond the replay's (which holds the
@@ -46,6 +46,7 @@ import numpy as np
 
 from ..profile import SensorProfile, profile_from_toml_text
 from .logs import LogError, ZoneLog
+from .provenance import write_provenance
 from .replay import plane_frame, replay_span, simulate_capture
 from .stats import BinStats, bin_edges, bin_stats, robust_sigma, wrong_mask, zone_offsets
 
@@ -73,7 +74,7 @@ def predicted_stats(profile: SensorProfile, log: ZoneLog, edges: np.ndarray, *, 
     is: σ is taken within a replay, never across replays with different biases). `zone_gains`: the
     target's per-zone gains of a fit (`FitResult.scene_gains`), applied to these replays only."""
     if zone_gains:
-        profile = _with(profile, zones__gain=tuple(zone_gains))
+        profile = _with(profile, zones__zone_gain=tuple(zone_gains))
     sim = simulate_capture(profile, log, seed=seed, repeats=repeats, conditions=conditions,
                            target_reflectance=target_reflectance)
     rep = sim.frame // replay_span(log)
@@ -190,7 +191,7 @@ def _fmt(value: Any) -> str:
         return f"{value:.6g}"
     if isinstance(value, str):
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, tuple | list):
+    if isinstance(value, list | tuple):
         return "[" + ", ".join(_fmt(v) for v in value) + "]"
     raise TypeError(f"cannot write {value!r} to TOML")
 
@@ -342,7 +343,7 @@ def _fit_zone_gains(log: ZoneLog, quiet: SensorProfile, edges: np.ndarray, refle
     """Each selected zone's own photon budget: replays of the whole capture at `points` budgets
     over ±`decades` around `quiet`'s, each zone's cells (capture × bin, ≥ `min_frames` real
     frames) matched on their own, the minimum refined by a parabola in log budget. Their ratios are
-    the device's per-zone optical gains (`zones.gain`); {} with fewer than two zones."""
+    the device's per-zone optical gains (`zones.zone_gain`); {} with fewer than two zones."""
     zones = np.unique(log.zone)
     if zones.size < 2:
         return {}
@@ -396,17 +397,19 @@ def _fit_core(log: ZoneLog, base: SensorProfile, cells: _Cells, edges: np.ndarra
     quiet = dataclasses.replace(base, noise=dataclasses.replace(base.noise, enabled=False))
     repeats = _repeats_for(cells, frames_per_bin)
     budget = _fit_budget(log, quiet, cells, edges, reflectance, repeats, seed, iters, kw)
-    gains: tuple[float, ...] = tuple(base.zones.gain)
+    gains: tuple[float, ...] = tuple(base.zones.zone_gain)
     if fit_zone_gains:
         own = _fit_zone_gains(log, _with(quiet, photons__signal_at_1m=budget), edges, reflectance, repeats, seed, kw,
                               min_frames)
         if own:
             mean = math.exp(float(np.mean(np.log(list(own.values())))))
-            table = np.ones(base.rows * base.cols)
+            from ..sim.physics import zone_gain
+
+            table = zone_gain(base).copy()  # the base's own gains (edge_gain or zone_gain), rescaled where fitted
             for z, b in own.items():
-                table[z] = b / mean
+                table[z] *= b / mean
             gains, budget = tuple(round(float(g), 4) for g in table), mean
-    fitted_quiet = _with(quiet, photons__signal_at_1m=budget, zones__gain=gains)
+    fitted_quiet = _with(quiet, photons__signal_at_1m=budget, zones__zone_gain=gains)
     sim_log = simulate_capture(fitted_quiet, log, seed=seed + 101, repeats=repeats, conditions=None,
                                target_reflectance=reflectance)
     sim0 = cells.pick(_per_capture(sim_log, edges, min_frames=1, min_records=1, **kw))
@@ -612,8 +615,8 @@ def fit_profile(log: ZoneLog, base: SensorProfile, *, target_reflectance: float 
     n_valid = sum(b.records * b.valid_fraction for b in usable)
     wrong = sum(b.records * b.valid_fraction * (b.wrong_fraction if math.isfinite(b.wrong_fraction) else 0.0) for b in usable)
     wrong_fraction = float(wrong / n_valid) if n_valid else float("nan")
-    device_gains = core.gains if zone_gains == "profile" else tuple(base.zones.gain)
-    scene_gains = core.gains if zone_gains == "scene" and core.gains != tuple(base.zones.gain) else ()
+    device_gains = core.gains if zone_gains == "profile" else tuple(base.zones.zone_gain)
+    scene_gains = core.gains if zone_gains == "scene" and core.gains != tuple(base.zones.zone_gain) else ()
     dropped = frame_dropout_rate(log, core.quiet, target_reflectance, seed)
     text = _fitted_toml(base, log, fitted, conditions, target_reflectance, wrong_fraction, status10, device_gains,
                         scene_gains, dropped)
@@ -645,20 +648,6 @@ def _pool(sims: list[BinStats], reals: list[BinStats]) -> BinStats:
                                sigma_m=avg("sigma_m"), bias_m=avg("bias_m"), status10_fraction=avg("status10_fraction"))
 
 
-def _drop_provenance(text: str) -> str:
-    """`text` without a previous fit's leading provenance comment (from "# Fitted by `dtofsim
-    sensors fit`" to its "# Valid-but-wrong returns" line)."""
-    lines = text.splitlines(keepends=True)
-    if not lines or not lines[0].startswith("# Fitted by `dtofsim sensors fit`"):
-        return text
-    for i, line in enumerate(lines):
-        if not line.startswith("#"):
-            return "".join(lines[i:])
-        if line.startswith("# Valid-but-wrong returns"):
-            return "".join(lines[i + 1:])
-    return text
-
-
 def _shifted_floor_range(base: SensorProfile, floor_m: float) -> list[float]:
     """`base`'s `conditions.floor_range_m` moved with its noise floor to `floor_m` (a fit that
     keeps the base's conditions keeps their width about the new floor, not bounds that may
@@ -673,13 +662,13 @@ def _fitted_toml(base: SensorProfile, log: ZoneLog, fitted: dict[str, float], co
                  gains: tuple[float, ...] = (), scene_gains: tuple[float, ...] = (), dropped: float = 0.0) -> str:
     """The base profile's TOML with the fitted values set and a provenance comment on top (a
     base that was itself fitted loses its old provenance block)."""
-    text = _drop_provenance(base.toml_text)
+    text = base.toml_text
     for key, value in fitted.items():
         sec, name = key.split(".")
         text = set_toml_value(text, sec, name, round(value, 6 if abs(value) < 1 else 1))
     text = set_toml_value(text, "noise", "enabled", True)
-    if gains != tuple(base.zones.gain):
-        text = set_toml_value(text, "zones", "gain", list(gains))
+    if gains != tuple(base.zones.zone_gain):
+        text = set_toml_value(text, "zones", "zone_gain", list(gains))
     names = [Path(n).name or n for n in log.capture_names]
     if not conditions and base.conditions.floor_sigma_m > 0:
         text = set_toml_value(text, "conditions", "floor_range_m", _shifted_floor_range(base, fitted["noise.floor_m"]))
@@ -694,8 +683,8 @@ def _fitted_toml(base: SensorProfile, log: ZoneLog, fitted: dict[str, float], co
             + (", each frame replayed as its sensor saw it (dtofsim.fit.replay):" if log.scene is not None else ":"),
             "# " + ", ".join(f"{k} = {v:.4g}" for k, v in fitted.items()) + "."]
     zs = sorted(set(int(z) for z in log.zone))
-    if gains != tuple(base.zones.gain) and gains:
-        prov.append("# Per-zone gains of the device (zones.gain): " + ", ".join(f"{z}: {gains[z]:.3g}" for z in zs) + ".")
+    if gains != tuple(base.zones.zone_gain) and gains:
+        prov.append("# Per-zone gains of the device (zones.zone_gain): " + ", ".join(f"{z}: {gains[z]:.3g}" for z in zs) + ".")
     if scene_gains:
         prov.append("# Per-zone gains of the target as the captured zones see it (used in the replays, not written): "
                     + ", ".join(f"{z}: {scene_gains[z]:.3g}" for z in zs) + ".")
@@ -711,4 +700,4 @@ def _fitted_toml(base: SensorProfile, log: ZoneLog, fitted: dict[str, float], co
                     f"(motion up to {max(r['motion_m'][1] for r in after):g} m/frame); after one without: "
                     + ", ".join(f"{r['status10_fraction']:.2f} of {r['records']}" for r in status10 if r["previous"] == "no target") + ".")
     prov.append(f"# Valid-but-wrong returns (not noise; they calibrate realism.ra): {wrong_fraction:.3f} of valid returns.")
-    return "\n".join(prov) + "\n" + text
+    return write_provenance(text, "sensors fit", prov)  # replaces an earlier fit's block: never stacked

@@ -7,7 +7,7 @@ reference range. The result is a `ZoneLog` with the real log's records (frame, z
 and simulated ranges, validity and ST-style status codes, so both go through the same
 statistics (`dtofsim.fit.stats`). Frames of one replay are one sequence: they share one draw of
 the profile's `[conditions]`, and each sees the previous frame's scene through the sensor's own
-motion (`firmware.consecutive`, docs/PHYSICS.md §14–15).
+motion (`firmware.consecutive`, docs/PHYSICS.md §14, §16).
 """
 
 from __future__ import annotations

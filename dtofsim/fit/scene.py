@@ -8,7 +8,7 @@ zones, a drone 0.3 m to the side of the panel leaves one column of them on the w
 the lower zones see the floor before the panel. `PanelScene` holds, per ToF frame, the sensor's
 pose against the panel and the floor; `PanelScene.frame(i)` renders the depth, reflectance and
 normals that frame saw, in the sensor's own pinhole camera, for `dtofsim.simulate`
-(docs/PHYSICS.md §15).
+(docs/PHYSICS.md §16).
 
 World frame (Vicon): x towards the panel, y left, z up, floor at z = 0, metres. Sensor frame:
 x right, y down, z forward (PHYSICS.md §2).
@@ -18,7 +18,7 @@ body frame is redefined between flights (the drone's rest pitch reads 1° in one
 another), so roll and pitch offsets are calibrated from the floor, which the lower zone rows see
 at a distance fixed by the sensor's height and tilt (`floor_offsets`). The panel's size and
 placement against its Vicon markers (`EthPanel`) were measured once from the five shared flights'
-zone images (which zones report the panel's distance; docs/PHYSICS.md §15).
+zone images (which zones report the panel's distance; docs/PHYSICS.md §16).
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ class EthPanel:
     (the floor fixes roll and pitch of the lower rows; these are what the panel's place in the
     centre zones adds). `floor_reflectance`: the grey mat the panel stands on (assumed; the
     captures hardly constrain it). Measured with `calibrate_setup` on A0, A1, A2, A4 and A6 (and
-    any four of them give 0.68–0.73 m, −0.025–0 m, 0.0–1.0° and 1.4–1.6°; docs/PHYSICS.md §15).
+    any four of them give 0.68–0.73 m, −0.025–0 m, 0.0–1.0° and 1.4–1.6°; docs/PHYSICS.md §16).
     """
 
     width_m: float = 0.71

@@ -3,8 +3,8 @@
 Rows (all scored with `dtofsim.metrics`, per image then averaged over images):
 - model: the network on the sparse input as stored.
 - model+detect (with `detect=True`): the same after removing the points that
-  `dtofsim.detect.detect_anomalies` flags (`detect_method`, default "robust", docs/DETECTOR.md
-  §6; "depthor++" is the paper's §III-C), to reproduce the paper's with/without-detection
+  `dtofsim.detect.detect_anomalies` flags (`detect_method`, default `DEFAULT_METHOD` = "span",
+  docs/DETECTOR.md §7; "depthor++" is the paper's §III-C), to reproduce the paper's with/without-detection
   comparison. The detector gets the point depths, the prior's relative
   depth 1/mde_inv at the same pixels (ordered like depth) and uv normalised by (W, H).
 - raw: the sensor points themselves, scored at the sparse pixels only (EWMAE and MIPI need an
@@ -30,6 +30,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from .. import metrics as M
 from ..detect.method import DEFAULT_METHOD
+from ..mde.base import relative_from_inverse
 from .device import autocast, resolve_device
 from .net import CompletionNet
 from .prior import Indexed, batch_prior
@@ -91,7 +92,7 @@ def detect_mask_sparse(sparse: np.ndarray, mde_inv: np.ndarray,
         return sparse, 0
     ys, xs = pts[:, 0].astype(int), pts[:, 1].astype(int)
     inv = mde_inv[ys, xs].astype(np.float64)
-    rel = 1.0 / np.maximum(inv, 1e-6 * max(float(inv.max()), 1e-6))
+    rel = relative_from_inverse(inv)
     h, w = sparse.shape
     uv = np.stack([(xs + 0.5) / w, (ys + 0.5) / h], 1)
     flagged = detect_anomalies(d, rel, uv, method=method).mask

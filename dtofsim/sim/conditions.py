@@ -1,6 +1,6 @@
 """Conditions of a sequence: what varies between captures of one device, drawn once per sequence.
 
-A real capture is one sample of a sensor's conditions (docs/PHYSICS.md §15): the photon budget
+A real capture is one sample of a sensor's conditions (docs/PHYSICS.md §16): the photon budget
 (target reflectance, cover glass, temperature), the ambient light, the noise floor and the bias
 change from capture to capture, and the sensor moves between frames. The profile's
 `[conditions]` section gives each a distribution; every frame of a sequence (a job's run of
@@ -20,15 +20,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..seeds import conditions_rng
+
 if TYPE_CHECKING:
     from ..profile import SensorProfile
 
-__all__ = ["CONDITIONS_STREAM", "CONDITION_FIELDS", "Conditions", "apply_noise", "draw_conditions", "sequence_of"]
-
-CONDITIONS_STREAM = 7
-"""Child index (spawn key) of `SeedSequence([seed, sequence])` for the conditions draw; the
-per-sample stages use 0–6 of `SeedSequence([seed, sample_id])` (`dtofsim.sim.simulate.STREAMS`)."""
-
+__all__ = ["CONDITION_FIELDS", "Conditions", "apply_noise", "draw_conditions", "sequence_of"]
 
 @dataclass(frozen=True)
 class Conditions:
@@ -97,7 +94,7 @@ def draw_conditions(profile: SensorProfile, seed: int, sample_id: int) -> Condit
     if not _spread(profile):
         return Conditions(sequence=seq)
     c = profile.conditions
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), seq], spawn_key=(CONDITIONS_STREAM,)))
+    rng = conditions_rng(seed, seq)
     z = rng.standard_normal(4)
     u = float(rng.random())
     signal = float(np.clip(math.exp(c.signal_log_sigma * z[0]), *c.signal_range))

@@ -20,14 +20,21 @@ from ..profile import SensorProfile
 from .conditions import Conditions, apply_noise
 from .firmware import apply_validity
 from .geometry import ZoneRays, lookup_depth, normals_from_depth
-from .histogram import ambient_per_bin, clean_histogram, poisson_counts, splat_returns
+from .histogram import (
+    ambient_per_bin,
+    clean_histogram,
+    oversample,
+    record_counts,
+    splat_returns,
+    to_fine_grid,
+)
 from .noise import active as noise_active
 from .noise import centroid_range_m, random_sigma_m, range_shift_m, shift_returns
 from .peaks import detect_peaks, detect_strongest
 from .state import ZoneState
 
 __all__ = ["ZoneSamples", "histogram_returns", "ideal_returns", "measure_from_transients", "previous_returns", "rgb_reflectance",
-           "sample_zones"]
+           "sample_zones", "zone_gain"]
 
 
 @dataclass(frozen=True)
@@ -63,7 +70,11 @@ def _luminance_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 _LUMINANCE = _luminance_tables()
 
 
-def _edge_gain(profile: SensorProfile) -> np.ndarray:
+def zone_gain(profile: SensorProfile) -> np.ndarray:
+    """(Z,) optical gain per zone: `zones.zone_gain` where given; else `zones.edge_gain` on the
+    border of the grid, its square in the corners, 1 inside (PHYSICS.md §3)."""
+    if profile.zones.zone_gain:
+        return np.asarray(profile.zones.zone_gain, np.float64)
     g = profile.zones.edge_gain
     r, c = profile.rows, profile.cols
     row = np.ones(r)
@@ -97,7 +108,7 @@ def sample_zones(frame: Frame, profile: SensorProfile, rays: ZoneRays, rotation:
     r = hits.range_m
     with np.errstate(invalid="ignore", divide="ignore"):
         w = np.where(hit, refl * cos / np.square(r), 0.0) / s
-    w = w.reshape(z, s) * _edge_gain(profile)[:, None]
+    w = w.reshape(z, s) * zone_gain(profile)[:, None]
     mat = frame.material.reshape(-1)[safe].reshape(z, s) if frame.material is not None else None
     return ZoneSamples(np.where(hit, r, np.nan).reshape(z, s), w, np.where(hit, refl, np.nan).reshape(z, s), mat)
 
@@ -124,12 +135,13 @@ def histogram_returns(samples: ZoneSamples, profile: SensorProfile, rng: np.rand
     hs = profile.histogram
     z, s = samples.range_m.shape
     zone = np.repeat(np.arange(z), s)
-    returns = splat_returns(zone, samples.range_m.reshape(-1), samples.weight.reshape(-1), z, hs.bins, hs.bin_m)
+    returns = splat_returns(zone, samples.range_m.reshape(-1), samples.weight.reshape(-1), z, hs.bins, hs.bin_m,
+                            hs.zone_offsets_m, oversample(profile))
     return measure_returns(returns, samples, profile, rng, keep_histogram, noise_rng, conditions, zone_cos)
 
 
 def previous_returns(returns: np.ndarray, motion_m: float, zone_cos: np.ndarray | None, bin_m: float) -> np.ndarray:
-    """(Z, B) returns of the previous frame, when the sensor stood `motion_m` further back along
+    """(Z, B) returns (on a grid of `bin_m` bins) of the previous frame, when the sensor stood `motion_m` further back along
     its axis (> 0: it moves towards the scene): each zone's returns were farther by
     motion·cos(zone angle) and weaker by the inverse square of that distance (docs/PHYSICS.md §14)."""
     cos = np.ones(returns.shape[0]) if zone_cos is None else np.asarray(zone_cos, np.float64)
@@ -145,7 +157,8 @@ def measure_returns(returns: np.ndarray, samples: ZoneSamples, profile: SensorPr
                     rng: np.random.Generator, keep_histogram: bool = True,
                     noise_rng: np.random.Generator | None = None, conditions: Conditions | None = None,
                     zone_cos: np.ndarray | None = None) -> ZoneState:
-    """Shared tail of both physics paths: `returns` is (Z, B) relative return energy per bin.
+    """Shared tail of both physics paths: `returns` is (Z, B·oversample) relative return energy on
+    the profile's returns grid (`sim.histogram.oversample`: sub-bins for a tabulated pulse).
 
     Range noise (`[noise]`) shifts each zone's time axis before counting, so the peak, the
     reported range and the histogram agree; the firmware's validity rules (`[firmware]`) run
@@ -156,21 +169,20 @@ def measure_returns(returns: np.ndarray, samples: ZoneSamples, profile: SensorPr
     n_fin = fin.sum(axis=1)
     mean_refl = np.where(n_fin > 0, np.where(fin, samples.reflectance, 0.0).sum(axis=1) / np.maximum(n_fin, 1), 0.5)
     nrng = rng if noise_rng is None else noise_rng
-    if profile.zones.gain:  # the device's per-zone optical gain
-        returns = returns * np.asarray(profile.zones.gain, np.float64)[:, None]
     if cond is not None and cond.signal_scale != 1.0:
         returns = returns * cond.signal_scale
     noisy = apply_noise(profile, cond)
     extra_sigma = None
     if noise_active(noisy):
         hs = profile.histogram
-        r_c = centroid_range_m(returns, hs.bin_m)
+        fine_m = hs.bin_m / oversample(profile)
+        r_c = centroid_range_m(returns, fine_m) - hs.zone_offsets_m
         shift = np.where(np.isfinite(r_c), range_shift_m(noisy, r_c, mean_refl, nrng), 0.0)
-        returns = shift_returns(returns, shift, hs.bin_m)
+        returns = shift_returns(returns, shift, fine_m)
         extra_sigma = random_sigma_m(noisy.noise, r_c)
     expected = clean_histogram(returns, profile)
     amb = ambient_per_bin(mean_refl, profile, 1.0 if cond is None else cond.ambient_scale)
-    counts = poisson_counts(expected, amb, rng, profile.photons.gaussian_above)
+    counts = record_counts(expected, amb, profile, rng)
     peaks = detect_peaks(counts, profile)
     st = _empty_state(samples, profile)
     st.ambient = peaks.ambient
@@ -210,8 +222,9 @@ def _previous_frame(need: np.ndarray, expected: np.ndarray, returns: np.ndarray,
         return found, where
     before = expected
     if cond is not None and cond.motion_m != 0.0:
-        before = clean_histogram(previous_returns(returns, cond.motion_m, zone_cos, profile.histogram.bin_m), profile)
-    f, r = detect_strongest(poisson_counts(before[idx], amb[idx], rng, profile.photons.gaussian_above), profile)
+        fine_m = profile.histogram.bin_m / oversample(profile)
+        before = clean_histogram(previous_returns(returns, cond.motion_m, zone_cos, fine_m), profile)
+    f, r = detect_strongest(record_counts(before[idx], amb[idx], profile, rng), profile)
     found[idx] = f
     where[idx] = r
     return found, where
@@ -233,8 +246,9 @@ def _label_physics(st: ZoneState, profile: SensorProfile) -> None:
     # A reported range far from every surface its sub-rays saw is a wrong value: multipath off
     # a mirror, the background through glass, or a spurious (ambient) / mixed peak.
     tol = np.maximum(3.0 * np.nan_to_num(st.sigma_m, nan=0.0), profile.histogram.bin_m)
+    seen_at = st.range_m + profile.histogram.reference_delay_m  # a device's constant zero offset is not a wrong value
     with np.errstate(invalid="ignore"):
-        gap = np.where(fin, np.abs(st.sample_range_m - st.range_m[:, None]), np.inf).min(axis=1)
+        gap = np.where(fin, np.abs(st.sample_range_m - seen_at[:, None]), np.inf).min(axis=1)
     off = st.valid & ~(gap <= tol)
     wrong = np.full(st.n_zones, L.MIXED_EDGE, np.uint8)
     wrong = np.where(st.material_fraction(MATERIALS["transparent"]) > 0, L.TRANSPARENT, wrong)
@@ -270,4 +284,5 @@ def measure_from_transients(transients: np.ndarray, samples: ZoneSamples, profil
         raise ValueError(f"transients: expected shape {want} (rows, cols, bins), got {t.shape}")
     if not np.isfinite(t).all() or (t < 0).any():
         raise ValueError("transients: values must be finite and non-negative")
-    return measure_returns(t.reshape(-1, want[2]), samples, profile, rng, keep_histogram, noise_rng, conditions, zone_cos)
+    return measure_returns(to_fine_grid(t.reshape(-1, want[2]), profile), samples, profile, rng, keep_histogram, noise_rng,
+                           conditions, zone_cos)

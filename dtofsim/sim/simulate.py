@@ -19,11 +19,13 @@ from .. import labels as L
 from ..frame import Frame
 from ..measurement import Measurement
 from ..profile import SensorProfile, load_profile
+from ..seeds import stage_rng
 from .baselines import BASELINES
 from .components.base import Stage, build_component
 from .conditions import Conditions, draw_conditions
 from .firmware import describe_firmware, to_reported
 from .geometry import ZoneRays, project, rotation_matrix, zone_rays
+from .histogram import describe_histogram
 from .noise import describe_noise
 from .physics import histogram_returns, ideal_returns, measure_from_transients, sample_zones
 from .presets import PRESETS, Preset, resolve
@@ -31,14 +33,8 @@ from .state import SimContext, ZoneState
 
 __all__ = ["PRESETS", "Preset", "describe", "resolve", "simulate"]
 
-STREAMS = {"physics": 0, "od": 1, "sr": 2, "ce": 3, "ra": 4, "baseline": 5, "noise": 6}
-"""Stage → child index of the sample's SeedSequence. Fixed numbers, not registry positions: a
-stage's draws must not change when another component is added. (7: the sequence's conditions,
-a child of SeedSequence([seed, sequence]), `dtofsim.sim.conditions.CONDITIONS_STREAM`.)"""
-
-
 class _Streams:
-    """One generator per stage, children of `SeedSequence([seed, sample_id])`, made on demand."""
+    """One generator per stage, children of `SeedSequence([seed, sample_id])` (`dtofsim.seeds`), made on demand."""
 
     def __init__(self, seed: int, sample_id: int) -> None:
         for name, value in (("seed", seed), ("sample_id", sample_id)):
@@ -49,9 +45,7 @@ class _Streams:
 
     def __getitem__(self, stage: str) -> np.random.Generator:
         if stage not in self._made:
-            # Equivalent to SeedSequence.spawn(): child i has spawn_key (i,).
-            child = np.random.SeedSequence(self._root.entropy, spawn_key=(STREAMS[stage],))
-            self._made[stage] = np.random.default_rng(child)
+            self._made[stage] = stage_rng(self._root, stage)
         return self._made[stage]
 
 
@@ -70,6 +64,8 @@ def _plan(profile: SensorProfile, preset: str, components: frozenset[str] | None
     parts.append("components=[" + ", ".join(repr(c) for c in built) + "]")
     if not p.is_baseline:  # the physics' realism terms (profile sections [noise], [firmware])
         parts.append(f"terms=[{describe_noise(profile)}, {describe_firmware(profile)}]")
+        if describe_histogram(profile):  # histogram-sensor terms ([histogram], [photons]) where used
+            parts.append(describe_histogram(profile))
     return p, stages, "; ".join(parts)
 
 

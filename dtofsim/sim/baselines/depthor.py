@@ -25,7 +25,7 @@ errors and random anomalies. Two modes, chosen by the zone count (rows·cols ≤
 Material errors (both modes, where `frame.material` exists; `compute_fake_depth`). "Dark
 diffuse" is a diffuse reflectance below 10/255 (`diffuse < 10` on the 8-bit gray diffuse image):
 `frame.albedo`, where the renderer's stand-in albedo of mirror and glass pixels (no diffuse lobe,
-`renderers.aovs.SPECULAR_ALBEDO`) reads 0; without an albedo buffer, dtofsim's `dark` class
+`dtofsim.materials.SPECULAR_ALBEDO`) reads 0; without an albedo buffer, dtofsim's `dark` class
 and mirror / glass.
 Windows (`transparent`) that are dark diffuse are dropped with p 0.95 (a window with a diffuse
 texture is kept); dark-diffuse pixels that look bright (HSV V > 110/255), other than windows and
@@ -44,7 +44,7 @@ import numpy as np
 
 from ... import labels as L
 from ...frame import Frame
-from ...materials import MATERIALS
+from ...materials import MATERIALS, SPECULAR_ALBEDO
 from ...measurement import Measurement
 from ...profile import SensorProfile
 from . import register
@@ -92,11 +92,8 @@ def diffuse_reflectance(frame: Frame) -> np.ndarray | None:
     alb = np.asarray(frame.albedo, np.float32)
     if frame.material is None:
         return alb
-    import importlib
-
-    aovs = importlib.import_module("dtofsim.renderers.aovs")  # numpy only; Mitsuba is not imported
     out = alb.copy()
-    for code, value in aovs.SPECULAR_ALBEDO.items():  # mirror / glass: no diffuse lobe
+    for code, value in SPECULAR_ALBEDO.items():  # mirror / glass: no diffuse lobe
         out[(frame.material == code) & np.isclose(alb, value, atol=1e-6)] = 0.0
     return out
 
@@ -191,6 +188,12 @@ def depthor(frame: Frame, profile: SensorProfile, rng: np.random.Generator, *,
         corrupt(shiny & (rng.random(n) < P_MATERIAL), value, L.REGION_ERROR)
     if mode == "8x8":
         bh, bw = rng.integers(2, 7, 2)
+        # The block is 2–6 of 8 zones; on a grid smaller than 8 (a 3×3 TMF8820) it keeps that share
+        # (at least 1 zone) instead of blanking the whole grid. Same draws, so 8×8 and up are unchanged.
+        if rows < 8:
+            bh = max(1, int(round(bh * rows / 8)))
+        if cols < 8:
+            bw = max(1, int(round(bw * cols / 8)))
         i0 = rng.integers(0, max(rows - bh, 0) + 1)
         j0 = rng.integers(0, max(cols - bw, 0) + 1)
         ii, jj = np.divmod(np.arange(n), cols)
