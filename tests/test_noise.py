@@ -11,7 +11,9 @@ from dtofsim import labels as L
 from dtofsim.fit.replay import plane_frame
 from dtofsim.sim.geometry import zone_rays
 
-BASE = dtofsim.load_profile("vl53l5cx").replace(noise__enabled=False, firmware__enabled=False)
+_SHIPPED = dtofsim.load_profile("vl53l5cx")
+# one fixed condition (the noise mechanics, not the spread between sequences, are under test)
+BASE = _SHIPPED.replace(noise__enabled=False, firmware__enabled=False, conditions=type(_SHIPPED.conditions)())
 CENTRE = (slice(3, 5), slice(3, 5))
 
 
@@ -56,13 +58,14 @@ def test_zone_offsets_are_fixed_per_device() -> None:
 
 
 def test_firmware_rules_reject_weak_and_noisy_returns() -> None:
-    far = plane_frame(3.6, 0.45, BASE, width=128)
+    weak = BASE.replace(photons__signal_at_1m=2158.0)  # a plane at 3.6 m near the detection threshold
+    far = plane_frame(3.6, 0.45, weak, width=128)
 
     def valid(p: dtofsim.SensorProfile) -> float:
         return float(np.mean([dtofsim.simulate(far, p, seed=s, preset="physical").valid.mean() for s in range(6)]))
 
-    on = replace(BASE, firmware=replace(BASE.firmware, enabled=True, consecutive=True))
-    assert valid(on) < valid(BASE) - 0.05
+    on = replace(weak, firmware=replace(weak.firmware, enabled=True, consecutive=True))
+    assert valid(on) < valid(weak) - 0.05
     m = dtofsim.simulate(far, on, seed=0, preset="physical")
     assert L.INCONSISTENT in set(np.unique(m.label))
     strict = BASE.replace(firmware__enabled=True, firmware__max_sigma_m=0.001)

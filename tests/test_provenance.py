@@ -11,9 +11,10 @@ from click.testing import CliRunner
 
 import dtofsim
 from dtofsim.cli.main import main
-from dtofsim.fit.fit import fit_profile, simulate_log
+from dtofsim.fit.fit import fit_profile
 from dtofsim.fit.logs import read_log
 from dtofsim.fit.provenance import device_mismatch, read_provenance, write_provenance
+from dtofsim.fit.replay import simulate_log
 from dtofsim.fit.stats import bin_edges
 from dtofsim.profile import profile_from_toml_text
 
@@ -29,10 +30,12 @@ def _runner() -> CliRunner:
 
 
 def test_a_fit_block_replaces_the_last_one_and_keeps_the_rest() -> None:
-    text = SHIPPED.read_text(encoding="utf-8")  # begins with a fit block written before end markers
+    text = SHIPPED.read_text(encoding="utf-8")  # begins with a fit block
     assert text.startswith("# Fitted by `dtofsim sensors fit`")
-    body = [ln for ln in text.splitlines() if not ln.startswith("# Fitted by") and not ln.startswith("# base profile")
-            and not ln.startswith("# photons.signal_at_1m =") and not ln.startswith("# Valid-but-wrong")]
+    block = read_provenance(text, "sensors fit")
+    marker = "# end of `dtofsim sensors fit` provenance" in text
+    body = text.splitlines()[len(block) + marker:]
+    assert block and body and not any("dtofsim sensors fit` from" in ln for ln in body)
     once = write_provenance(text, "sensors fit", ["Fitted by `dtofsim sensors fit` from A", "second line"])
     twice = write_provenance(once, "sensors fit", ["# Fitted by `dtofsim sensors fit` from B", "# other"])
     for out in (once, twice):
@@ -62,7 +65,7 @@ def test_other_tools_blocks_are_kept() -> None:
 def test_fitting_a_copy_of_a_fitted_profile_keeps_one_header(tmp_path: Path) -> None:
     base = dtofsim.load_profile("vl53l5cx")
     log = simulate_log(base, np.repeat(np.linspace(0.8, 2.8, 6), 5), np.array([27, 28, 35, 36]), 0.45, seed=3)
-    kw = {"edges": bin_edges(0.5, 3.0, 0.5), "frames_per_bin": 4, "report_frames_per_bin": 4}
+    kw = {"edges": bin_edges(0.5, 3.0, 0.5), "frames_per_bin": 4, "report_repeats": 1}
     first = fit_profile(log, base, **kw)
     again = fit_profile(log, profile_from_toml_text(first.toml_text, "copy.toml"), **kw)
     assert again.toml_text.count("Fitted by `dtofsim sensors fit`") == 1
