@@ -19,7 +19,7 @@ from .measurement import Measurement
 
 __all__ = ["default_zone", "plot_histogram", "preview_index", "preview_panel", "zone_corners"]
 
-_MISSING_COLOURS = ["#9e9e9e", "#5c6bc0", "#26a69a", "#8d6e63", "#b0bec5", "#4dd0e1", "#37474f"]
+_MISSING_COLOURS = ["#9e9e9e", "#5c6bc0", "#26a69a", "#8d6e63", "#b0bec5", "#4dd0e1", "#37474f", "#ba68c8"]
 _WRONG_COLOURS = ["#e53935", "#fb8c00", "#d81b60", "#8e24aa", "#fdd835", "#6d4c41"]
 
 

@@ -53,15 +53,16 @@ def test_inner_zones_and_the_card_frame() -> None:
 
 def test_prediction_reads_ambient_dark_counts_and_the_two_frame_rule() -> None:
     prof = dtofsim.load_profile("vl53l5cx")
-    dark = predict_detection(prof, 2.6, 0.17, ambient_per_bin=0.0)
-    lit = predict_detection(prof, 2.6, 0.17)
+    # 3.5 m: near the detection threshold under the profile's ambient (the joint fit's budget)
+    dark = predict_detection(prof, 3.5, 0.17, ambient_per_bin=0.0)
+    lit = predict_detection(prof, 3.5, 0.17)
     # The floor is ambient·ρ/0.5 + dark counts (docs/PHYSICS.md §6), the same in both calls' signal.
     np.testing.assert_allclose(dark.floor_per_bin, prof.photons.dark_per_bin)
     np.testing.assert_allclose(lit.floor_per_bin, prof.photons.ambient_per_bin * 0.17 / 0.5 + prof.photons.dark_per_bin)
     np.testing.assert_allclose(dark.expected_counts, lit.expected_counts, rtol=0.02)
     assert lit.rate < dark.rate and (lit.required > dark.required).all()
     one = prof.replace(firmware=dataclasses.replace(prof.firmware, consecutive=False))
-    single = predict_detection(one, 2.6, 0.17)
+    single = predict_detection(one, 3.5, 0.17)
     assert lit.rate == pytest.approx(single.rate**2, rel=1e-6)  # ST status 10: detected in two frames running
     with pytest.raises(ValueError, match="distance_m"):
         predict_detection(prof, -1.0, 0.2)

@@ -350,12 +350,17 @@ def simulated_detection_rate(profile: SensorProfile, distance_m: float, reflecta
                              ambient_per_bin: float | None = None, zones: np.ndarray | None = None,
                              seed: int = 0) -> float:
     """Share of `frames` simulated `physical` frames in which `zones` (default `inner_zones`)
-    report the card, valid: the check of `predict_detection` by sampling (docs/PROFILES.md §2.5)."""
+    report the card, valid: the check of `predict_detection` by sampling (docs/PROFILES.md §2.5).
+    The sensor stands still in the profile's nominal condition (`Conditions()`), as the
+    prediction and a datasheet's figures assume: `[conditions]` spreads are not drawn."""
+    from .conditions import Conditions
     from .simulate import simulate
 
     prof = sensor_alone(profile, ambient_per_bin)
     zones = inner_zones(prof) if zones is None else np.asarray(zones, np.int64)
     frame = facing_card_frame(float(distance_m), float(reflectance), prof)
-    valid = [simulate(frame, prof, seed=seed, preset="physical", sample_id=i, keep_histogram=False).valid.reshape(-1)[zones]
+    still = Conditions()  # a card measured by a sensor standing still, in the profile's nominal condition
+    valid = [simulate(frame, prof, seed=seed, preset="physical", sample_id=i, keep_histogram=False,
+                      conditions=still).valid.reshape(-1)[zones]
              for i in range(frames)]
     return float(np.mean(valid))
