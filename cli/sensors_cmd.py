@@ -339,11 +339,18 @@ def _fit_zone_log(log, base, out_path: str, target_reflectance: float, report_pa
                    f"valid fraction and σ ×{crit['sigma_ratio']:g}" + (f" ({100 * ok / n:.0f} %)" if n else ""))
         out["cross_validation"] = val.as_dict()
     if report_path:
-        write_figure(res.real, res.sim, report_path, title=f"{base.name} fitted to {log.source}")
+        write_figure(res.real, res.sim, report_path, title=f"{base.name} fitted to {_capture_name(log.source)}")
         click.echo(f"wrote {report_path}")
     if json_path:
         atomic_write_text(json_path, json.dumps(out, indent=1, default=float) + "\n")
         click.echo(f"wrote {json_path}")
+
+
+def _capture_name(source: str) -> str:
+    """The capture named in a figure's title (`dtofsim.viz.capture_name`), not its absolute path."""
+    from dtofsim.viz import capture_name
+
+    return capture_name(source)
 
 
 def _fit_histograms(captures: tuple[str, ...], base, out_path: str, target_reflectance: float, pulse: str,
@@ -377,7 +384,7 @@ def _fit_histograms(captures: tuple[str, ...], base, out_path: str, target_refle
     click.echo(f"wrote {out_path}")
     if report_path:
         write_histogram_figure(cap.distance_m[keep], cap.hists[keep], sim, report_path, cap.cols,
-                               title=f"{base.name} fitted to {cap.source}")
+                               title=f"{base.name} fitted to {_capture_name(cap.source)}")
         click.echo(f"wrote {report_path}")
     if json_path:
         atomic_write_text(json_path, json.dumps(res.as_dict(), indent=1, default=float) + "\n")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -237,16 +238,22 @@ def test_eth_reader_rebuilds_the_scene(shared_data: Path) -> None:
 
 
 @pytest.mark.shared_data
-def test_cli_fit_on_a0(shared_data: Path, tmp_path: Path) -> None:
+def test_cli_fit_on_a0(shared_data: Path, tmp_path: Path, monkeypatch) -> None:
+    import dtofsim.fit.report as report
+
+    titles: list[str] = []
+    drawn = report.write_figure
+    monkeypatch.setattr(report, "write_figure", lambda *a, title="", **k: (titles.append(title), drawn(*a, title=title, **k)))
     out, js, png = tmp_path / "a0.toml", tmp_path / "a0.json", tmp_path / "a0.png"
     res = CliRunner().invoke(main, ["sensors", "fit", str(shared_data / A0), "--base", "vl53l5cx", "--out", str(out),
                                     "--json", str(js), "--report", str(png)])
     assert res.exit_code == 0, res.output
-    assert "zones [27, 28, 35, 36], lag " in res.output and "valid real" in res.output
+    assert len(re.findall(r"lag -?\d+ ms", res.output)) == 1 and "valid real" in res.output  # the lag once
     prof = dtofsim.load_profile(out)
     assert 0.005 <= prof.noise.floor_m <= 0.03
     summary = json.loads(js.read_text())
     assert summary["lag_ms"] == pytest.approx(90, abs=40) and png.stat().st_size > 10_000
+    assert titles == ["vl53l5cx fitted to Approach/A0"]  # the capture's name, not its absolute path
 
 
 def test_zju_l5_frames_give_zone_records(tmp_path: Path) -> None:
