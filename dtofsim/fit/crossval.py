@@ -59,7 +59,7 @@ class CrossValidation:
     """All held-out captures and the verdicts on their bins."""
 
     held_out: list[HeldOut]
-    criteria: dict[str, float] = field(default_factory=dict)
+    criteria: dict[str, Any] = field(default_factory=dict)
 
     def verdicts(self) -> list[tuple[str, dict[str, Any]]]:
         """(capture, verdict) for every judged bin."""

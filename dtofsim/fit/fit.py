@@ -254,7 +254,7 @@ def _golden(f: Callable[[float], float], lo: float, hi: float, iters: int) -> fl
 # ------------------------------------------------------------------------------------------
 
 
-def _with(p: SensorProfile, **values: float) -> SensorProfile:
+def _with(p: SensorProfile, **values: Any) -> SensorProfile:
     """`p` with dotted fields replaced (`photons.signal_at_1m=…`)."""
     sections: dict[str, dict[str, Any]] = {}
     for key, value in values.items():
@@ -471,7 +471,7 @@ def _own_values(log: ZoneLog, quiet: SensorProfile, cells: _Cells, sim0: list[Bi
     y = _noise_terms(cells, sim0, joint["noise.frame_drift_m"], joint["noise.zone_offset_m"])
     r_b = cells.range_m
     db = np.array([b.bias_m - (s.bias_m if math.isfinite(s.bias_m) else 0.0) for b, s in zip(cells.real, sim0, strict=True)])
-    out = []
+    out: list[dict[str, float]] = []
     for c in range(len(log.capture_names)):
         sel = cells.of_capture(c)
         if sel.sum() < 2:

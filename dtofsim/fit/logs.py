@@ -133,7 +133,9 @@ def concat_logs(logs: list[ZoneLog]) -> ZoneLog:
     scenes = [lg.scene for lg in logs]
     with_scene = all(sc is not None for sc in scenes)
     offset = 0
-    frames, capture, names = [], [], []
+    frames: list[np.ndarray] = []
+    capture: list[np.ndarray] = []
+    names: list[str] = []
     for lg in logs:
         frames.append(lg.frame + offset)
         capture.append(lg.captures + len(names))
