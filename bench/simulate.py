@@ -12,7 +12,7 @@ on one core with the profile's firmware rules as shipped (the VL53L5CX's `consec
 Targets: vl53l5cx ≥ 350 and l515-30x40 ≥ 200 frames/s (issue 21; 262 and 177 before it), and
 ≥ 10× the per-zone loop (issue 2).
 
-    python bench/simulate.py [--frames 40] [--no-today] [--json out.json]
+    python bench/simulate.py [--frames 40] [--no-today] [--profiles NAME ...] [--json out.json]
 """
 
 from __future__ import annotations
@@ -113,9 +113,13 @@ def today_package(tmp: Path) -> Any:
 
 
 def today_profile(pkg: Any, name: str) -> Any:
-    """The shipped profile `name` as it was at TODAY_REF, loaded by that commit's own loader."""
-    text = subprocess.run(["git", "-C", str(REPO), "show", f"{TODAY_REF}:sensors/{name}.toml"], check=True,
-                          capture_output=True, text=True).stdout
+    """The shipped profile `name` as it was at TODAY_REF, loaded by that commit's own loader (None
+    for a profile shipped since)."""
+    shown = subprocess.run(["git", "-C", str(REPO), "show", f"{TODAY_REF}:sensors/{name}.toml"],
+                           capture_output=True, text=True)
+    if shown.returncode != 0:
+        return None
+    text = shown.stdout
     return importlib.import_module("_today_dtofsim.profile").profile_from_toml_text(text, f"{TODAY_REF}:sensors/{name}.toml")
 
 
@@ -147,6 +151,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=40, help="frames per timed run (best of 7, interleaved)")
     ap.add_argument("--no-today", action="store_true", help=f"skip the baseline at {TODAY_REF}")
+    ap.add_argument("--profiles", nargs="*", default=None, help="shipped profiles to time (default: all)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     frame = test_frame()
@@ -157,20 +162,21 @@ def main() -> None:
           f"best of 7 interleaved runs of {args.frames} frames" + ("" if today is None else f"; today = {TODAY_REF}"))
     print(f"{'profile':16s} {'zones':>6s} {'bins':>5s} {'frames/s':>9s} {'today f/s':>9s} {'×today':>7s} "
           f"{'loop f/s':>9s} {'×loop':>6s}  target")
-    for name in dtofsim.list_profiles():
+    for name in args.profiles or dtofsim.list_profiles():
         prof = dtofsim.load_profile(name)
         rng = np.random.default_rng(0)
         fns = [lambda i, p=prof: dtofsim.simulate(frame, p, seed=0, sample_id=i, preset="depthor++", keep_histogram=True),
                lambda i, p=prof, g=rng: per_zone_loop(frame, p, g)]
         counts = [args.frames, max(3, args.frames // 10)]
-        if today is not None:
-            old_prof, old_frame = today_profile(today, name), today_frame(today, frame)
+        old_prof = None if today is None else today_profile(today, name)
+        if old_prof is not None:
+            old_frame = today_frame(today, frame)
             fns.append(lambda i, p=old_prof, f=old_frame: today.simulate(f, p, seed=0, sample_id=i, preset="depthor++",
                                                                          keep_histogram=True))
             counts.append(args.frames)
         rates = interleaved_rates(fns, counts)
         fps, loop = rates[0], rates[1]
-        old = rates[2] if today is not None else float("nan")
+        old = rates[2] if old_prof is not None else float("nan")
         target = TARGETS.get(name)
         verdict = "" if target is None else f"≥ {target:g}: {'met' if fps >= target else 'NOT met'}"
         results.append({"profile": name, "zones": prof.rows * prof.cols, "bins": prof.histogram.bins,
