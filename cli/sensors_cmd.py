@@ -11,7 +11,7 @@ import click
 
 from dtofsim.profile import ProfileError, field_table, list_profiles, load_profile
 
-from .options import RegistryChoice, capture_formats, library_error
+from .options import FiniteFloat, RegistryChoice, capture_formats, library_error
 
 
 def _table(rows: Sequence[tuple[str, ...]], header: tuple[str, ...]) -> str:
@@ -19,6 +19,15 @@ def _table(rows: Sequence[tuple[str, ...]], header: tuple[str, ...]) -> str:
     widths[-1] = 0  # last column runs free
     line = lambda r: "  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()  # noqa: E731
     return "\n".join([line(header), line(tuple("-" * max(w, 4) for w in widths)), *(line(r) for r in rows)])
+
+
+def _one_line(param: click.Parameter, value: str) -> str:
+    """Free text recorded in a profile: one line of printable characters (no NUL, no newline)."""
+    if not value.isprintable():
+        bad = next(ch for ch in value if not ch.isprintable())
+        raise click.BadParameter(f"expected one line of printable text, got {value[:60]!r} (character {bad!r})",
+                                 param=param)
+    return value
 
 
 def _load(name: str):
@@ -59,9 +68,28 @@ def show(name: str) -> None:
 @sensors.command("check")
 @click.argument("path", type=click.Path(dir_okay=False))
 def check(path: str) -> None:
-    """Validate a profile file; exit non-zero with the file, field and expectation if malformed."""
+    """Validate a profile file; exit non-zero with the file, field and expectation if malformed,
+    or when one frame at the profile's own camera size cannot be simulated on this machine (the
+    limits `simulate` and `generate` apply)."""
+    from dtofsim.generate.resources import (
+        ResourceError,
+        available_memory,
+        check_frame,
+        frame_memory_bytes,
+    )
+
     p = _load(path)
-    click.echo(f"ok: {p.name} ({p.rows}×{p.cols} zones, {p.range.max_m:g} m)")
+    w, h = p.camera.width, p.camera.height
+    try:
+        check_frame(p, w, h)
+    except ResourceError as exc:
+        raise click.ClickException(f"{path}: at its camera size (camera.width × camera.height = {w}x{h}): "
+                                   f"{exc}") from None
+    avail = available_memory()
+    need = frame_memory_bytes(p, w, h)
+    room = f" of {avail / 1e6:,.0f} MB available" if avail is not None else ""
+    click.echo(f"ok: {p.name} ({p.rows}×{p.cols} zones, {p.range.max_m:g} m); one {w}x{h} frame needs about "
+               f"{need / 1e6:,.0f} MB{room}")
 
 
 def _fov_option(fov: str | None, diagonal: float | None, rows: int, cols: int, convention: str) -> tuple[tuple[float, float], str]:
@@ -92,39 +120,39 @@ def _fov_option(fov: str | None, diagonal: float | None, rows: int, cols: int, c
 @click.option("--cols", type=click.IntRange(1, 512), required=True, help="Zone columns.")
 @click.option("--fov-deg", "fov", default=None, metavar="H[,V]",
               help="Full horizontal (and vertical) field of view in degrees; V defaults to square zones.")
-@click.option("--diagonal-fov-deg", type=float, default=None, metavar="D",
+@click.option("--diagonal-fov-deg", type=FiniteFloat(), default=None, metavar="D",
               help="A diagonal FoV figure instead of --fov-deg (docs/PROFILES.md §2.1).")
 @click.option("--diagonal-convention", type=click.Choice(["angular", "rectilinear"]), default="angular", show_default=True,
               help="How the diagonal relates to H and V: angular d² = h² + v² (zone sensors), rectilinear (camera lenses).")
-@click.option("--max-range-m", "max_range", type=float, multiple=True, required=True, metavar="M",
+@click.option("--max-range-m", "max_range", type=FiniteFloat(), multiple=True, required=True, metavar="M",
               help="Maximum ranging distance of a card filling the FoV (repeat for each figure; pairs with "
               "--at-reflectance and --ambient in order).")
-@click.option("--at-reflectance", "reflectance", type=float, multiple=True, required=True, metavar="ρ",
+@click.option("--at-reflectance", "reflectance", type=FiniteFloat(), multiple=True, required=True, metavar="ρ",
               help="The card's reflectance for each --max-range-m (0.17 for ST's 17 % grey).")
 @click.option("--ambient", multiple=True, metavar="dark|indoor|KLUX",
               help="The light of each figure: dark, indoor (no infrared, ST's convention) or klux of daylight; "
               "omitted: every figure is in the dark.")
-@click.option("--detection-rate", type=float, default=0.9, show_default=True,
+@click.option("--detection-rate", type=FiniteFloat(), default=0.9, show_default=True,
               help="Share of frames detected at the maximum ranging distance (ST: 90 %).")
-@click.option("--range-limit-m", type=float, default=None,
+@click.option("--range-limit-m", type=FiniteFloat(), default=None,
               help="The sensor's maximum ranging distance regardless of target (ST: 'ranging up to 400 cm'); figures "
               "at it bound the photon budget from below only. Default: the farthest figure.")
-@click.option("--min-range-m", type=float, default=None, help="Minimum ranging distance (default: the base profile's).")
-@click.option("--frame-rate-hz", type=float, default=None, help="The frame rate the range figures hold for (recorded).")
-@click.option("--profile-frame-rate-hz", type=float, default=None,
+@click.option("--min-range-m", type=FiniteFloat(), default=None, help="Minimum ranging distance (default: the base profile's).")
+@click.option("--frame-rate-hz", type=FiniteFloat(), default=None, help="The frame rate the range figures hold for (recorded).")
+@click.option("--profile-frame-rate-hz", type=FiniteFloat(), default=None,
               help="Simulate this frame rate instead: counts scale with the integration time, ∝ 1/frame rate.")
 @click.option("--max-targets", type=click.IntRange(1, 16), default=None, help="Targets reported per zone.")
 @click.option("--bins", type=click.IntRange(4, 4096), default=None, help="Histogram bins, if the datasheet gives them.")
-@click.option("--bin-width-ps", type=click.FloatRange(1.0, 1e6), default=None, help="Histogram bin width, if given.")
-@click.option("--pulse-fwhm-ps", type=click.FloatRange(1.0, 1e6), default=None, help="Pulse FWHM ⊛ jitter, if given.")
+@click.option("--bin-width-ps", type=FiniteFloat(1.0, 1e6), default=None, help="Histogram bin width, if given.")
+@click.option("--pulse-fwhm-ps", type=FiniteFloat(1.0, 1e6), default=None, help="Pulse FWHM ⊛ jitter, if given.")
 @click.option("--scene-ambient", default=None, metavar="dark|indoor|KLUX",
               help="The light the profile simulates (default: the brightest figure's).")
 @click.option("--base", "base_name", default="vl53l5cx", show_default=True,
               help="Profile whose documented defaults fill what the figures do not determine.")
-@click.option("--tolerance", type=float, default=0.1, show_default=True,
+@click.option("--tolerance", type=FiniteFloat(), default=0.1, show_default=True,
               help="Refuse the profile when a figure's predicted range misses the datasheet's by more than this share.")
-@click.option("--reference", default="", help="The datasheet cited in the profile (e.g. 'ST DS14161 Rev 2').")
-@click.option("--description", default="", help="One line describing the sensor (default: made from the figures).")
+@click.option("--reference", default="", callback=lambda c, p, v: _one_line(p, v), help="The datasheet cited in the profile (e.g. 'ST DS14161 Rev 2').")
+@click.option("--description", default="", callback=lambda c, p, v: _one_line(p, v), help="One line describing the sensor (default: made from the figures).")
 @click.option("--simulate", "simulate_frames", type=click.IntRange(0, 100000), default=0, show_default=True,
               help="Also simulate this many frames at each figure and print the measured rate beside the prediction.")
 @click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
@@ -220,7 +248,7 @@ def _checks_table(checks, rate: float, tolerance: float) -> str:
               help="Capture format: an ETH Matrix-ToF flight folder, ZJU-L5 .h5 frames, a plain .csv/.npz "
               "table (README, 'A new sensor'), or per-zone histograms of a plane at known distances, ams TMF882x "
               "JSON (fits the histogram physics, docs/PROFILES.md §4); guessed from the first capture when omitted.")
-@click.option("--target-reflectance", type=click.FloatRange(0.0, 1.0, min_open=True), default=0.45, show_default=True,
+@click.option("--target-reflectance", type=FiniteFloat(0.0, 1.0, min_open=True), default=0.45, show_default=True,
               help="Reflectance of the target in the captures (ETH wooden panel ≈ 0.45); sets the photon budget.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="Also write a PNG of valid fraction, σ and bias against range, real and simulated (histogram "

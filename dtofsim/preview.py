@@ -275,6 +275,7 @@ def preview_index(directory: str | Path, index: int, out_path: str | Path, zone:
         with open_shard(path) as f:
             attrs = attrs_dict(f)
             rec = read_frame(f, i)
+        frame = to_frame(rec)  # scene_json that is not JSON is a SchemaError too
     except SchemaError as err:  # name the shard the frame is in
         if str(path) in str(err):
             raise
@@ -282,7 +283,7 @@ def preview_index(directory: str | Path, index: int, out_path: str | Path, zone:
     prof = _stored_profile(attrs.get("profile_toml", ""))
     title = f"{Path(directory).name} frame {rec['frame_index']} ({attrs['sensor']}, preset {attrs['preset']})"
     bin_m = None if prof is None else float(prof.histogram.bin_m)
-    return preview_panel(to_frame(rec), to_measurement(rec), out_path, zone=zone, title=title, bin_width_m=bin_m,
+    return preview_panel(frame, to_measurement(rec), out_path, zone=zone, title=title, bin_width_m=bin_m,
                          profile=prof)
 
 

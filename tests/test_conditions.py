@@ -151,7 +151,7 @@ def test_shards_record_conditions_whatever_the_workers(tmp_path: Path) -> None:
         seq, scale = [], []
         for shard in sorted((tmp_path / d).glob("shard-*.h5")):
             with h5py.File(shard, "r") as f:
-                assert f.attrs["schema_version"] == "1.2"
+                assert f.attrs["schema_version"] == "1.3"
                 seq += list(f["sequence_id"][:])
                 scale += list(f["cond_signal_scale"][:])
                 assert {"cond_ambient_scale", "cond_noise_floor_m", "cond_bias_m", "cond_motion_m"} <= set(f)

@@ -81,7 +81,7 @@ def same_items(a: list[dict], b: list[dict]) -> bool:
 
 def test_every_dataset_carries_fletcher32(job):
     with h5py.File(job / "shard-00000.h5", "r") as f:
-        assert f.attrs["schema_version"] == SCHEMA_VERSION and "attrs_sha256" in f.attrs
+        assert f.attrs["schema_version"] == SCHEMA_VERSION and "attrs_sha256" in f.attrs and "strings_sha256" in f
         for name, ds in f.items():
             if ds.dtype.kind == "O":  # variable-length strings: HDF5 allows no filter on them
                 continue

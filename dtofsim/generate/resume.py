@@ -8,7 +8,14 @@ import os
 from pathlib import Path
 
 from ..diskspace import translate_enospc
-from ..shards.manifest import MANIFEST_NAME, TEMP_GLOB, Manifest, job_id, shard_name
+from ..shards.manifest import (
+    MANIFEST_NAME,
+    MANIFEST_TEMP_GLOB,
+    TEMP_GLOB,
+    Manifest,
+    job_id,
+    shard_name,
+)
 from ..shards.store import LocalStore, Store, staging_dir
 from .shard import _context
 from .spec import GenerateSpec
@@ -51,7 +58,8 @@ def check_resources(spec: GenerateSpec, store: Store, workers: int, resume: bool
     """Refuse, before anything is written, a job that cannot fit (dtofsim.generate.resources): on
     an object store, the shards that `workers` tasks stage at once must fit the local staging folder."""
     from ..profile import load_profile
-    from .resources import MAX_COMPRESSION, check_disk, check_memory, frame_stored_bytes
+    from ..sources import source_kind
+    from .resources import DEFAULT_SPP, MAX_COMPRESSION, check_disk, check_frame, frame_stored_bytes
 
     profile = load_profile(spec.sensor)
     w, h = _frame_size(spec)
@@ -69,7 +77,9 @@ def check_resources(spec: GenerateSpec, store: Store, workers: int, resume: bool
         check_disk(store.root, left, per_frame, measured=measured)
     else:
         check_disk(staging_dir(), min(left, spec.shard_size * processes), per_frame, measured=measured)
-    check_memory(profile, w, h, min(spec.shard_size, spec.frames), processes, spec.keep_histogram)
+    renders = source_kind(spec.source)[1].renders
+    check_frame(profile, w, h, processes=processes, shard_frames=min(spec.shard_size, spec.frames),
+                keep_histogram=spec.keep_histogram, spp=(spec.spp or DEFAULT_SPP) if renders else None)
 
 
 def prepare(spec: GenerateSpec, store: Store, resume: bool, command: str) -> tuple[Manifest, list[int]]:
@@ -92,8 +102,8 @@ def prepare(spec: GenerateSpec, store: Store, resume: bool, command: str) -> tup
         raise ResumeError(f"{out}: holds shard files ({existing[0]}, ...) but no {MANIFEST_NAME}; choose an empty `out_dir`")
     else:
         man = Manifest(job=job, frames_total=spec.frames, shard_size=spec.shard_size)
-    if isinstance(store, LocalStore):  # left by a killed run (we hold the lock); never a finished shard
-        for tmp in store.root.glob(TEMP_GLOB):
+    if isinstance(store, LocalStore):  # left by a killed run (we hold the lock); never a finished file
+        for tmp in (*store.root.glob(TEMP_GLOB), *store.root.glob(MANIFEST_TEMP_GLOB)):
             tmp.unlink()
     todo = []
     for index in range(spec.num_shards):
