@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any, get_type_hints
 
 import numpy as np
 
-from .fields import ProfileError, spec
+from .fields import ProfileError, check_ordered_pairs, spec
 from .registry import Registry
 from .tomlfile import parse_toml
 from .tomlfile import read_toml_text as _read_toml_text
@@ -30,6 +30,7 @@ __all__ = [
     "ProfileError",
     "RealismTable",
     "SensorProfile",
+    "SequenceConditions",
     "field_table",
     "list_profiles",
     "load_profile",
@@ -188,8 +189,38 @@ class Firmware:
 
     enabled: bool = spec("-", "switch the whole section off without editing its values", default=True)
     max_sigma_m: float = spec("m", "returns whose reported σ exceeds this are rejected (ST status 3)", default=1000.0, lo=0.0, hi=1000.0)
-    consecutive: bool = spec("-", "a return must also have been detected in the previous frame (ST status 10); modelled as an "
-                             "independent re-test of the detection threshold at the same expected signal", default=False)
+    consecutive: bool = spec("-", "a return must also have been detected in the previous frame (ST status 10); the previous "
+                             "frame is an independent count of the same scene seen before the sensor moved by conditions.motion_m", default=False)
+    max_step_m: float = spec("m", "with consecutive: the previous frame's detection counts only within this distance of the current "
+                             "range (a range step per frame beyond it is status 10 too); 1000 = any detection counts", default=1000.0, lo=0.0, hi=1000.0)
+    frame_dropout: float = spec("1", "probability that the device reports no target in a whole frame (a dropped frame, ST status 255 "
+                                "in every zone); with consecutive the frame after it loses its returns too", default=0.0, lo=0.0, hi=1.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SequenceConditions:
+    """What varies between captures of one device, as distributions drawn once per sequence.
+
+    One real capture is one sample of the sensor's conditions: the photon budget (target
+    reflectance, cover glass, temperature), the ambient light, the noise floor and the bias
+    change from capture to capture (docs/PHYSICS.md §16). A *sequence* is a job's run of
+    `sequence_length` consecutive frames: frame i belongs to sequence i // sequence_length and
+    all its frames share one draw from `SeedSequence([seed, sequence])` (`dtofsim.sim.conditions`).
+    Every width is 0 by default: each sequence is the profile's nominal condition, as before.
+    `dtofsim sensors fit` estimates the widths from the spread between captures.
+    """
+
+    sequence_length: int = spec("frames", "consecutive frames sharing one draw of the conditions (sequence = frame index // sequence_length)", default=32, lo=1, hi=10**9)
+    signal_log_sigma: float = spec("1", "σ of ln(m): the photon budget of a sequence is signal_at_1m·m, m log-normal with median 1 (target reflectance, optics, temperature)", default=0.0, lo=0.0, hi=3.0)
+    signal_range: tuple[float, float] = spec("1", "bounds of the photon-budget multiplier m (draws are clipped to them)", default=(0.25, 4.0), length=2, lo=0.0, hi=100.0)
+    ambient_log_sigma: float = spec("1", "σ of ln(a): the ambient of a sequence is ambient_per_bin·a, a log-normal with median 1 (room light, sunlight)", default=0.0, lo=0.0, hi=3.0)
+    ambient_range: tuple[float, float] = spec("1", "bounds of the ambient multiplier a (draws are clipped to them)", default=(0.1, 10.0), length=2, lo=0.0, hi=1000.0)
+    floor_sigma_m: float = spec("m", "σ of a sequence's noise floor around noise.floor_m (normal, clipped to floor_range_m)", default=0.0, lo=0.0, hi=1.0)
+    floor_range_m: tuple[float, float] = spec("m", "bounds of a sequence's noise floor", default=(0.0, 0.1), length=2, lo=0.0, hi=10.0)
+    bias_sigma_m: float = spec("m", "σ of a sequence's range offset added to noise.bias_m (normal, clipped to bias_range_m)", default=0.0, lo=0.0, hi=1.0)
+    bias_range_m: tuple[float, float] = spec("m", "bounds of that offset", default=(-0.2, 0.2), length=2, lo=-10.0, hi=10.0)
+    motion_m: tuple[float, float] = spec("m/frame", "[low, high] of the sensor's displacement along its axis between consecutive frames (> 0 towards the scene), uniform per sequence: what the previous frame saw for firmware.consecutive", default=(0.0, 0.0), length=2, lo=-10.0, hi=10.0)
+    source: str = spec("-", "where these distributions come from (e.g. the captures of a `sensors fit`)", default="")
 
 
 @dataclass(frozen=True)
@@ -263,6 +294,7 @@ class SensorProfile:
     photons: Photons = field(default_factory=Photons)
     noise: RangeNoise = field(default_factory=RangeNoise)
     firmware: Firmware = field(default_factory=Firmware)
+    conditions: SequenceConditions = field(default_factory=SequenceConditions)
     realism: Realism = field(default_factory=_default_realism)
     camera: Camera = field(default_factory=Camera)
     reference: str = spec("-", "datasheet, paper or log the values come from", default="")
@@ -405,6 +437,12 @@ def _cross_check(p: SensorProfile, where: str) -> None:
                            f"(or an empty list for a Gaussian pulse), got {len(shape)} samples, maximum {max(shape):g}")
     if p.range.min_m >= p.range.max_m:
         raise ProfileError(f"{where}: field 'range.min_m': {p.range.min_m} must be below range.max_m = {p.range.max_m}")
+    check_ordered_pairs(where, "conditions.", p.conditions,
+                        ("signal_range", "ambient_range", "floor_range_m", "bias_range_m", "motion_m"))
+    lo, hi = p.conditions.floor_range_m
+    if p.conditions.floor_sigma_m > 0 and not lo <= p.noise.floor_m <= hi:
+        raise ProfileError(f"{where}: field 'noise.floor_m': {p.noise.floor_m} m lies outside conditions.floor_range_m "
+                           f"= [{lo}, {hi}], which would clip every sequence's floor; move the bounds with the floor")
     for name, table in REALISM_TABLES.items():
         table.check(getattr(p.realism, name), where)
 

@@ -5,6 +5,8 @@ numpy `SeedSequence`s derived from (root, i) only, never from a worker, engine o
 
 - the simulation of frame i: `SeedSequence([root, i])`, with one child per stage (`SIM_STAGES`,
   spawn key (k,)), so switching one component on or off never changes another's draws;
+- the conditions of sequence q (frames q·L … q·L + L − 1, L = `conditions.sequence_length`):
+  child `CONDITIONS_STREAM` (spawn key (7,)) of `SeedSequence([root, q])` (`conditions_rng`);
 - the frame source (procedural room, synthetic room, scene-file view): `SeedSequence([root, i, 1])`
   (`SOURCE_STREAM`), as a 32-bit seed (`source_seed`);
 - the transient render of frame i (`physics="transient"`): `SeedSequence([root, i, 2])`
@@ -20,7 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SEED_LIMIT", "SIM_STAGES", "SOURCE_STREAM", "TRANSIENT_STREAM", "epoch_seed", "frame_stream_seed",
+__all__ = ["CONDITIONS_STREAM", "SEED_LIMIT", "SIM_STAGES", "SOURCE_STREAM", "TRANSIENT_STREAM", "conditions_rng", "epoch_seed",
+           "frame_stream_seed",
            "source_seed", "stage_rng", "transient_seed"]
 
 SEED_LIMIT = 2**63
@@ -30,6 +33,10 @@ datasets and fed to SeedSequence (every command's `--seed` and `--index` take th
 SIM_STAGES: dict[str, int] = {"physics": 0, "od": 1, "sr": 2, "ce": 3, "ra": 4, "baseline": 5, "noise": 6}
 """Simulation stage → child index of the sample's SeedSequence. Fixed numbers, not registry
 positions: a stage's draws must not change when another component is added."""
+
+CONDITIONS_STREAM = 7
+"""Spawn key of a sequence's conditions under SeedSequence([root, sequence]): after the stages
+0–6 of `SIM_STAGES`, so a sequence id that equals a sample id never shares a stage's draws."""
 
 SOURCE_STREAM = 1
 """Third word of frame i's source stream: SeedSequence([root, i, 1])."""
@@ -62,3 +69,8 @@ def stage_rng(sample: np.random.SeedSequence, stage: str) -> np.random.Generator
     """The generator of simulation `stage` under a sample's SeedSequence([seed, sample_id]):
     child `SIM_STAGES[stage]`, as `SeedSequence.spawn` would number it (spawn key (k,))."""
     return np.random.default_rng(np.random.SeedSequence(sample.entropy, spawn_key=(SIM_STAGES[stage],)))
+
+
+def conditions_rng(root_seed: int, sequence: int) -> np.random.Generator:
+    """The generator of sequence `sequence`'s conditions (`dtofsim.sim.conditions`)."""
+    return np.random.default_rng(np.random.SeedSequence([int(root_seed), int(sequence)], spawn_key=(CONDITIONS_STREAM,)))

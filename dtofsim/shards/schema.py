@@ -34,11 +34,12 @@ __all__ = [
 ]
 
 FORMAT_NAME = "dtofsim-shard"
-SCHEMA_VERSION = "1.2"
+SCHEMA_VERSION = "1.3"
 """major.minor: a reader accepts any minor of its major; a newer major is refused.
 1.1: Fletcher-32 on every dataset (checked on every read) and `attrs_sha256`.
 1.2: `strings_sha256`, a checksum of each frame's strings (HDF5 puts no filter on those), checked
-whenever one of them is read."""
+whenever one of them is read.
+1.3: the optional per-frame `sequence_id` and `cond_*` datasets (the sequence's conditions)."""
 
 DEFAULT_COMPRESSION = "blosc-lz4"
 """Blosc lz4 + byte shuffle: about gzip's size at 25× its write speed and 14× its read speed
@@ -94,6 +95,12 @@ DATASETS: dict[str, DatasetSpec] = {
         DatasetSpec("frame_seed", (), "uint64", True, "seed the source used for this frame (0 when it uses none)"),
         DatasetSpec("strings_sha256", (32,), "uint8", False, "sha256 of the frame's strings (source, scene_json, "
                     "sim_config; each as 8-byte little-endian length + UTF-8), checked when one is read (1.2)"),
+        DatasetSpec("sequence_id", (), "int64", False, "(1.3) sequence of the frame (frame_index // conditions.sequence_length); its frames share one draw of the conditions"),
+        DatasetSpec("cond_signal_scale", (), "float32", False, "the sequence's photon-budget multiplier (signal_at_1m·scale)"),
+        DatasetSpec("cond_ambient_scale", (), "float32", False, "the sequence's ambient multiplier (ambient_per_bin·scale)"),
+        DatasetSpec("cond_noise_floor_m", (), "float32", False, "the sequence's noise floor (noise.floor_m), m"),
+        DatasetSpec("cond_bias_m", (), "float32", False, "the sequence's range offset added to noise.bias_m, m"),
+        DatasetSpec("cond_motion_m", (), "float32", False, "the sensor's displacement along its axis since the previous frame, m (> 0 towards the scene)"),
     )
 }
 

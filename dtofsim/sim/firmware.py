@@ -31,16 +31,24 @@ def describe_firmware(profile: SensorProfile) -> str:
     """Readable text of the validity rules and convention, for `describe()`."""
     fw = profile.firmware
     rules = "off" if not fw.enabled else f"max_sigma_m={fw.max_sigma_m:g}, consecutive={fw.consecutive}"
+    if fw.enabled and fw.consecutive and fw.max_step_m < 1000.0:
+        rules += f", max_step_m={fw.max_step_m:g}"
+    if fw.enabled and fw.frame_dropout > 0:
+        rules += f", frame_dropout={fw.frame_dropout:g}"
     return f"firmware({rules}); reports={profile.range.reports}"
 
 
-def apply_validity(state: ZoneState, profile: SensorProfile, prev_found: np.ndarray | None = None) -> None:
+def apply_validity(state: ZoneState, profile: SensorProfile, prev_found: np.ndarray | None = None,
+                   prev_range_m: np.ndarray | None = None, dropped: bool = False) -> None:
     """Reject valid primary returns by the firmware's rules (in place; histograms kept).
 
     `prev_found` (Z,) says whether the previous frame detected a target in each zone (the
-    physics counts an independent histogram of the same expected signal for it); with
-    `consecutive`, a return without one is rejected, so near the detection threshold a return
-    survives with probability ≈ p², as ST's two-frame rule gives.
+    physics counts an independent histogram of the scene as the sensor saw it one frame earlier,
+    `conditions.motion_m` further back); with `consecutive`, a return without one is rejected, so
+    near the detection threshold a return survives with probability ≈ p², as ST's two-frame rule
+    gives. Where `max_step_m` is set, a previous detection farther than that from the current
+    range (`prev_range_m`, its strongest bin) does not count either. `dropped`: the device drops
+    this whole frame (`frame_dropout`, drawn by the physics): every return becomes missing.
     """
     fw = profile.firmware
     if not fw.enabled:
@@ -49,9 +57,15 @@ def apply_validity(state: ZoneState, profile: SensorProfile, prev_found: np.ndar
     if noisy.any():
         state.invalidate(noisy, L.SIGMA_TOO_HIGH)
     if fw.consecutive and prev_found is not None:
-        lost = state.valid & ~np.asarray(prev_found, bool)
+        seen = np.asarray(prev_found, bool)
+        if prev_range_m is not None and fw.max_step_m < 1000.0:
+            with np.errstate(invalid="ignore"):
+                seen = seen & (np.abs(np.asarray(prev_range_m) - state.range_m) <= fw.max_step_m + profile.histogram.bin_m)
+        lost = state.valid & ~seen
         if lost.any():
             state.invalidate(lost, L.INCONSISTENT)
+    if dropped and state.valid.any():
+        state.invalidate(state.valid.copy(), L.DROPPED_FRAME)
 
 
 def redraw_histograms(state: ZoneState, mask: np.ndarray, profile: SensorProfile, rng: np.random.Generator) -> None:
