@@ -61,8 +61,10 @@ def _verdicts(real: list, pred: list) -> tuple[list[str], list[dict]]:
     return marks, rows
 
 
-def leave_one_flight_out(flights: list[Path], repeats: int, reflectance: float) -> dict:
-    """Part 1: the cross-validated figure."""
+def leave_one_flight_out(flights: list[Path], repeats: int, reflectance: float,
+                         held_out: list[str] | None = None) -> dict:
+    """Part 1: the cross-validated figure. `held_out` (flight folder names) runs only those folds,
+    so the five folds can run as separate processes and their JSON be pooled afterwards."""
     edges = bin_edges()
     base = dtofsim.load_profile("vl53l5cx")
     out: dict = {"flights": [str(f) for f in flights], "folds": []}
@@ -70,6 +72,8 @@ def leave_one_flight_out(flights: list[Path], repeats: int, reflectance: float) 
     print(f"\n1. leave one flight out ({len(flights)} flights; setup and profile fitted on the others, "
           f"{repeats} replays of the one left out)")
     for k, held in enumerate(flights):
+        if held_out and held.name not in held_out:
+            continue
         t0 = time.time()
         others = [f for j, f in enumerate(flights) if j != k]
         setup = calibrate_setup([read_eth_matrix_tof(f, target_reflectance=reflectance) for f in others], ETH_PANEL)
@@ -190,6 +194,9 @@ def main() -> None:
     ap.add_argument("--reflectance", type=float, default=0.45, help="panel reflectance (ETH wooden panel ≈ 0.45)")
     ap.add_argument("--repeats", type=int, default=8, help="replays of each flight (one sequence each)")
     ap.add_argument("--no-cv", action="store_true", help="skip the leave-one-flight-out part (the slow one)")
+    ap.add_argument("--held-out", nargs="*", default=None, metavar="NAME",
+                    help="run only these folds of part 1 (flight folder names, e.g. A1 A2), e.g. one process a fold")
+    ap.add_argument("--only-cv", action="store_true", help="run part 1 only (skip the shipped replay and TMF8829)")
     ap.add_argument("--tmf-log", type=Path, default=TMF_LOG, help="ams TMF8829 JSON log")
     ap.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
     args = ap.parse_args()
@@ -197,11 +204,15 @@ def main() -> None:
     flights = _flights(args.flights)
     if len(flights) >= 2:
         if not args.no_cv:
-            out["leave_one_flight_out"] = leave_one_flight_out(flights, args.repeats, args.reflectance)
-        out["shipped"] = shipped_on_flights(flights, args.repeats, args.reflectance)
+            out["leave_one_flight_out"] = leave_one_flight_out(flights, args.repeats, args.reflectance,
+                                                               args.held_out)
+        if not args.only_cv:
+            out["shipped"] = shipped_on_flights(flights, args.repeats, args.reflectance)
     else:
         print(f"skipped the VL53L5CX check: fewer than 2 flight folders ({APPROACH})")
-    if args.tmf_log.is_file():
+    if args.only_cv:
+        pass
+    elif args.tmf_log.is_file():
         out["tmf8829"] = tmf8829_check(args.tmf_log, seeds=26)
     else:
         print(f"skipped the TMF8829 check: no log {args.tmf_log}")
