@@ -157,7 +157,8 @@ def _pixel_index(uv: np.ndarray, w: int, h: int) -> np.ndarray:
     x = np.floor(uv[..., 0] + 0.5)
     y = np.floor(uv[..., 1] + 0.5)
     inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)  # False for NaN
-    return np.where(inside, y * w + x, -1.0).astype(np.int64)
+    with np.errstate(invalid="ignore"):  # ±inf coordinates (rays parallel to the image) make NaN outside
+        return np.where(inside, y * w + x, -1.0).astype(np.int64)
 
 
 def _project_pixels(points: np.ndarray, k: np.ndarray, w: int, h: int) -> np.ndarray:
@@ -166,8 +167,8 @@ def _project_pixels(points: np.ndarray, k: np.ndarray, w: int, h: int) -> np.nda
         inv = 1.0 / points[:, 2]
         x = np.floor(k[0, 0] * points[:, 0] * inv + (k[0, 2] + 0.5))
         y = np.floor(k[1, 1] * points[:, 1] * inv + (k[1, 2] + 0.5))
-    inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-    return np.where(inside, y * w + x, -1.0).astype(np.int64)
+        inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+        return np.where(inside, y * w + x, -1.0).astype(np.int64)  # points at z = 0 give ±inf: outside
 
 
 def normals_from_depth(depth: np.ndarray, k: np.ndarray, pixel: np.ndarray) -> np.ndarray:
