@@ -235,6 +235,10 @@ def test_eth_reader_rebuilds_the_scene(shared_data: Path) -> None:
     table = status10_table(log)
     after = [r for r in table if r["previous"] == "target" and r["records"]]
     assert after and all(r["status10_fraction"] == 0.0 for r in after)
+    largest = max(r["largest_motion_m"] for r in after)  # what the provenance says, not a bin edge
+    assert largest <= after[-1]["motion_m"][1] and largest == pytest.approx(
+        np.max(np.abs([sc.motion_m(int(f)) for f in np.unique(log.frame[np.isin(log.status, (5, 9, 10))
+                                                                      & (log.prev_status >= 0) & (log.prev_status != 255)])])))
 
 
 @pytest.mark.shared_data

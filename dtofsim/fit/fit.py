@@ -562,7 +562,8 @@ def status10_table(log: ZoneLog, steps_m: tuple[float, ...] = (0.0, 0.01, 0.03, 
     for lo, hi in zip(steps_m[:-1], steps_m[1:], strict=True):
         m = target & prev_target & (motion >= lo) & (motion < hi)
         rows.append({"previous": "target", "motion_m": [lo, hi], "records": int(m.sum()),
-                     "status10_fraction": float(ten[m].mean()) if m.any() else float("nan")})
+                     "status10_fraction": float(ten[m].mean()) if m.any() else float("nan"),
+                     "largest_motion_m": float(motion[m].max()) if m.any() else float("nan")})
     m = target & (log.prev_status == 255)
     rows.append({"previous": "no target", "motion_m": [0.0, steps_m[-1]], "records": int(m.sum()),
                  "status10_fraction": float(ten[m].mean()) if m.any() else float("nan")})
@@ -697,7 +698,7 @@ def _fitted_toml(base: SensorProfile, log: ZoneLog, fitted: dict[str, float], co
     if after:
         n10 = sum(round(r["status10_fraction"] * r["records"]) for r in after)
         prov.append(f"# ST status 10 after a frame with a target: {n10} of {sum(r['records'] for r in after)} records "
-                    f"(motion up to {max(r['motion_m'][1] for r in after):g} m/frame); after one without: "
+                    f"(motion up to {max(r['largest_motion_m'] for r in after):.3g} m/frame); after one without: "
                     + ", ".join(f"{r['status10_fraction']:.2f} of {r['records']}" for r in status10 if r["previous"] == "no target") + ".")
     prov.append(f"# Valid-but-wrong returns (not noise; they calibrate realism.ra): {wrong_fraction:.3f} of valid returns.")
     return write_provenance(text, "sensors fit", prov)  # replaces an earlier fit's block: never stacked
