@@ -6,16 +6,15 @@ from __future__ import annotations
 import io
 import json
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from runkit import kill_when_listed
 from sharedkit import needs_shared as needs_shared_data
 
 from dtofsim.cli.main import main
@@ -97,19 +96,13 @@ def test_sigkill_then_resume_equals_uninterrupted_run(tmp_path):
     out = tmp_path / "killed"
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     proc = subprocess.Popen(_cli(out, frames), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
-    listed = 0
-    while time.monotonic() < deadline and proc.poll() is None:
+    def listed() -> int:
         try:
-            listed = len(json.loads((out / "manifest.json").read_text())["shards"])
+            return len(json.loads((out / "manifest.json").read_text())["shards"])
         except (OSError, ValueError, KeyError):
-            listed = 0
-        if listed >= 3:
-            break
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert proc.returncode == -signal.SIGKILL, f"run ended before it could be killed: {proc.stderr.read()[-2000:]!r}"
+            return 0
+
+    kill_when_listed(proc, listed, at_least=3, timeout_s=120, poll_s=0.01)
     man = Manifest.load(out)
     assert 3 <= len(man.shards) < man.num_shards
     report = verify(out)

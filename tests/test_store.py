@@ -8,7 +8,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import signal
 import subprocess
 import sys
 import textwrap
@@ -17,6 +16,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from runkit import kill_when_listed
 
 from dtofsim.cli.main import main
 from dtofsim.generate.job import GenerateSpec, run_generate
@@ -199,18 +199,13 @@ def test_sigkill_then_resume_on_s3_equals_uninterrupted_run(s3, server, tmp_path
     proc = subprocess.Popen(cli, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     c = client(server)
     prefix = s3.split("/", 3)[3]
-    deadline, listed = time.monotonic() + 180, 0
-    while time.monotonic() < deadline and proc.poll() is None:
+    def listed() -> int:
         try:
-            listed = len(json.loads(c.get_object(Bucket=BUCKET, Key=f"{prefix}/manifest.json")["Body"].read())["shards"])
-        except Exception:
-            listed = 0
-        if listed >= 2:
-            break
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert proc.returncode == -signal.SIGKILL, f"run ended before it could be killed: {proc.stderr.read()[-2000:]!r}"
+            return len(json.loads(c.get_object(Bucket=BUCKET, Key=f"{prefix}/manifest.json")["Body"].read())["shards"])
+        except Exception:  # not yet written, or a half-uploaded object: nothing listed
+            return 0
+
+    kill_when_listed(proc, listed, at_least=2, timeout_s=180, poll_s=0.05)
     keys = {k.rsplit("/", 1)[1] for k in objects(server, BUCKET, prefix + "/")}
     assert ".dtofsim.lock" in keys
     assert not verify(s3).ok
