@@ -6,7 +6,7 @@ profile against them, this module predicts the share of frames in which a zone o
 reports a fronto-parallel Lambertian card, with the same physics as `simulate(..., "physical")`:
 
 1. the card's expected histogram per zone from the simulator's own geometry, weighting, time
-   offsets, pulse and crosstalk (`sample_zones`, `splat_returns`, `clean_histogram`), its ambient
+   offsets, pulse and crosstalk (`sample_zones`, `zone_returns`, `clean_histogram`), its ambient
    floor (`ambient_per_bin`: ambient·ρ/0.5 + dark) and what the SPADs record of both
    (`detected_mean`: dead time, pile-up; docs/PHYSICS.md §3–6);
 2. the detection test of docs/PHYSICS.md §7 on Poisson counts of it, in a normal approximation:
@@ -33,11 +33,11 @@ from scipy.stats import norm
 
 from ..frame import Frame, intrinsics_matrix
 from .geometry import zone_rays
-from .histogram import ambient_per_bin, clean_histogram, detected_mean, oversample, splat_returns
+from .histogram import ambient_per_bin, clean_histogram, detected_mean
 from .noise import active as noise_active
 from .noise import random_sigma_m, zone_calibration
 from .peaks import pulse_lag_m
-from .physics import sample_zones
+from .physics import mean_reflectance, sample_zones, zone_returns
 
 if TYPE_CHECKING:
     from ..profile import Histogram, SensorProfile
@@ -164,15 +164,8 @@ def _expected(profile: SensorProfile, distance_m: float, reflectance: float,
     crosstalk (what `physics.histogram_returns` does before counting)."""
     frame = facing_card_frame(distance_m, reflectance, profile)
     samples = sample_zones(frame, profile, zone_rays(profile), np.eye(3), np.zeros(3))
-    hs = profile.histogram
-    z, s = samples.range_m.shape
-    zone = np.repeat(np.arange(z), s)
-    returns = splat_returns(zone, samples.range_m.reshape(-1), samples.weight.reshape(-1), z, hs.bins, hs.bin_m,
-                            hs.zone_offsets_m, oversample(profile))
-    expected = clean_histogram(returns, profile).astype(np.float64)[zones]
-    fin = np.isfinite(samples.reflectance)
-    n_fin = fin.sum(axis=1)
-    refl = np.where(n_fin > 0, np.where(fin, samples.reflectance, 0.0).sum(axis=1) / np.maximum(n_fin, 1), 0.5)
+    expected = clean_histogram(zone_returns(samples, profile), profile).astype(np.float64)[zones]
+    refl = mean_reflectance(samples)
     w = np.nan_to_num(samples.weight, nan=0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         centroid = (w * np.nan_to_num(samples.range_m, nan=0.0)).sum(axis=1) / w.sum(axis=1)

@@ -132,12 +132,26 @@ def histogram_returns(samples: ZoneSamples, profile: SensorProfile, rng: np.rand
     `dtofsim.sim.firmware`); its own stream, so switching them never changes the photon counts.
     `conditions` are the sequence's (`dtofsim.sim.conditions`); `zone_cos` (Z,) the cosine of each
     zone's centre ray to the sensor axis (how far a zone's range moves when the sensor does)."""
+    return measure_returns(zone_returns(samples, profile), samples, profile, rng, keep_histogram, noise_rng,
+                           conditions, zone_cos)
+
+
+def zone_returns(samples: ZoneSamples, profile: SensorProfile) -> np.ndarray:
+    """(Z, B·oversample) relative return energy of each zone's sub-rays on the profile's returns
+    grid, with the zones' time offsets (`sim.histogram.splat_returns`)."""
     hs = profile.histogram
     z, s = samples.range_m.shape
     zone = np.repeat(np.arange(z), s)
-    returns = splat_returns(zone, samples.range_m.reshape(-1), samples.weight.reshape(-1), z, hs.bins, hs.bin_m,
-                            hs.zone_offsets_m, oversample(profile))
-    return measure_returns(returns, samples, profile, rng, keep_histogram, noise_rng, conditions, zone_cos)
+    return splat_returns(zone, samples.range_m.reshape(-1), samples.weight.reshape(-1), z, hs.bins, hs.bin_m,
+                         hs.zone_offsets_m, oversample(profile))
+
+
+def mean_reflectance(samples: ZoneSamples) -> np.ndarray:
+    """(Z,) mean reflectance over each zone's sub-rays that hit something (0.5 where none did):
+    what sets the zone's ambient floor (`sim.histogram.ambient_per_bin`)."""
+    fin = np.isfinite(samples.reflectance)
+    n_fin = fin.sum(axis=1)
+    return np.where(n_fin > 0, np.where(fin, samples.reflectance, 0.0).sum(axis=1) / np.maximum(n_fin, 1), 0.5)
 
 
 def previous_returns(returns: np.ndarray, motion_m: float, zone_cos: np.ndarray | None, bin_m: float) -> np.ndarray:
@@ -165,9 +179,7 @@ def measure_returns(returns: np.ndarray, samples: ZoneSamples, profile: SensorPr
     after peak detection and labelling. The sequence's `conditions` scale the photon budget and
     the ambient, set the noise floor and bias, and move the previous frame's sensor."""
     cond = None if conditions is None or conditions.nominal else conditions
-    fin = np.isfinite(samples.reflectance)
-    n_fin = fin.sum(axis=1)
-    mean_refl = np.where(n_fin > 0, np.where(fin, samples.reflectance, 0.0).sum(axis=1) / np.maximum(n_fin, 1), 0.5)
+    mean_refl = mean_reflectance(samples)
     nrng = rng if noise_rng is None else noise_rng
     if cond is not None and cond.signal_scale != 1.0:
         returns = returns * cond.signal_scale
