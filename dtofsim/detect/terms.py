@@ -24,8 +24,6 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from . import kernel as detect_kernel
-
 __all__ = ["global_rank_term", "region_term", "truncation_radius"]
 
 # Tile sizes: a 32 × 1024 float64 tile is 256 KiB, so the four temporaries stay in a 1 MiB L2.
@@ -82,6 +80,10 @@ def region_term(
     order = np.argsort(p[:, 0], kind="stable") if math.isfinite(rmax) else None
     if order is not None:
         d, r, p = d[order], r[order], p[order]
+    from . import (
+        kernel as detect_kernel,  # here, not at import: numba costs ~0.3 s of every CLI start
+    )
+
     if backend == "auto":
         backend = "numba" if (detect_kernel.available() and not math.isfinite(rmax)) else "numpy"
     if backend == "numba":
