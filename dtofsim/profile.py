@@ -61,6 +61,26 @@ class Zones:
     zone_gain: tuple[float, ...] = spec("1", "relative optical gain of every zone, row-major (illumination × vignetting map, "
                                         "e.g. from `sensors fit --format tmf882x-json`); replaces edge_gain; empty = edge_gain",
                                         default=(), lo=0.0, hi=100.0, length=-1)
+    subframes: tuple[int, ...] = spec("-", "sub-frame in which each zone is measured, for a sensor that reads its grid in turn "
+                                      "(e.g. an 8×8 frame as four 4×4 sub-frames): rows·cols values row-major, or k² values "
+                                      "read as a k×k tile repeated over the grid; sub-frame j of K is measured (j + ½)/K − ½ "
+                                      "frame periods from the frame's middle, so a moving sensor's zones see the scene at "
+                                      "different moments (docs/PHYSICS.md §16.4); empty = all zones at once",
+                                      default=(), lo=0, hi=4096, length=-1)
+
+    def subframe_offsets(self) -> np.ndarray:
+        """(rows·cols,) moment each zone is measured, in frame periods from the frame's middle
+        (zeros when the grid is read at once)."""
+        n = self.rows * self.cols
+        if not self.subframes:
+            return np.zeros(n)
+        sub = np.asarray(self.subframes, np.int64)
+        if sub.size != n:
+            k = math.isqrt(sub.size)
+            r, c = np.divmod(np.arange(n), self.cols)
+            sub = sub[(r % k) * k + c % k]
+        count = int(np.asarray(self.subframes).max()) + 1
+        return (sub + 0.5) / count - 0.5
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -404,7 +424,8 @@ def _build(cls: type, data: Any, where: str, prefix: str) -> Any:
                     raise ProfileError(f"{where}: field '{full}': expected a list of numbers (at most 65536), got {value!r:.80}")
             elif not isinstance(value, list) or len(value) != n:
                 raise ProfileError(f"{where}: field '{full}': expected a list of {n} numbers, got {value!r}")
-            kwargs[name] = tuple(_check_scalar(where, f"{full}[{i}]", v, float, f.metadata) for i, v in enumerate(value))
+            item = int if typ.__args__[0] is int else float
+            kwargs[name] = tuple(_check_scalar(where, f"{full}[{i}]", v, item, f.metadata) for i, v in enumerate(value))
         else:
             kwargs[name] = _check_scalar(where, full, value, typ, f.metadata)
     return cls(**kwargs)
@@ -431,6 +452,14 @@ def _cross_check(p: SensorProfile, where: str) -> None:
         if values and len(values) != p.rows * p.cols:
             raise ProfileError(f"{where}: field '{name}': expected {p.rows * p.cols} values (rows·cols, row-major) "
                                f"or an empty list, got {len(values)}")
+    sub = p.zones.subframes
+    if sub and len(sub) != p.rows * p.cols and (math.isqrt(len(sub)) ** 2 != len(sub) or p.rows % math.isqrt(len(sub))
+                                                or p.cols % math.isqrt(len(sub))):
+        raise ProfileError(f"{where}: field 'zones.subframes': expected {p.rows * p.cols} values (rows·cols, row-major) or "
+                           f"k² values of a k×k tile with k dividing rows and cols, got {len(sub)}")
+    if sub and sorted(set(sub)) != list(range(max(sub) + 1)):
+        raise ProfileError(f"{where}: field 'zones.subframes': the sub-frames must be numbered 0, 1, …, K−1 without gaps, "
+                           f"got {sorted(set(sub))}")
     shape = p.histogram.pulse_shape
     if shape and (len(shape) < 3 or max(shape) <= 0):
         raise ProfileError(f"{where}: field 'histogram.pulse_shape': expected at least 3 samples with a positive maximum "

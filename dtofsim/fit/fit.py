@@ -17,9 +17,10 @@ no longer fills the zones, a tilted drone, the reference's timing error) is not 
    geometry's), fitted as bias + gain·range;
 3. `noise.frame_drift_m`: the per-frame shared residual beyond the replay's (which holds the
    reference's timing error); `noise.zone_offset_m` from the spread of per-zone medians;
-4. `noise.floor_m` and `noise.growth`: the real robust σ² per cell less the replay's (shot noise,
-   tilt, timing), less drift and zone parts, as floor² + (growth·range)² (non-negative least
-   squares, one equation per cell);
+4. `noise.floor_m` and `noise.growth`: the real zone-independent σ² per cell (a frame's zones
+   against their frame's mean) less the replay's (shot noise, tilt, the zones' sub-frame moments)
+   and the zone part, as floor² + (growth·range)² (non-negative least squares, one equation per
+   cell); what a frame shares (the reference's timing, drift) cancels within it;
 5. `[conditions]`: each capture alone gives its own budget, floor and bias; their spread between
    captures, less the spread that the captures' finite frames alone would give, is the width of
    the distributions drawn once per sequence (docs/PROFILES.md §1.11); the range of the captures'
@@ -47,6 +48,7 @@ import numpy as np
 from ..profile import SensorProfile, profile_from_toml_text
 from .logs import LogError, ZoneLog
 from .provenance import write_provenance
+from .readout import ReadoutOffsets, readout_offsets
 from .replay import plane_frame, replay_span, simulate_capture
 from .stats import BinStats, bin_edges, bin_stats, robust_sigma, wrong_mask, zone_offsets
 
@@ -102,16 +104,20 @@ def _mean_stats(reps: list[BinStats]) -> BinStats:
                                enough=True)
 
 
-def _common_mode(log: ZoneLog, wrong_m: float, wrong_rel: float) -> tuple[float, float]:
+def _common_mode(log: ZoneLog, wrong_m: float, wrong_rel: float, bin_m: float = 0.5) -> tuple[float, float]:
     """(σ of the per-frame shared residual, σ of the zone-independent residual), pooled over
-    frames where ≥ 2 zones are valid: Var(mean) = σ_c² + σ_i²/k, Var(e − mean) = σ_i²(1 − 1/k)."""
+    frames where ≥ 2 zones are valid: Var(mean) = σ_c² + σ_i²/k, Var(e − mean) = σ_i²(1 − 1/k).
+
+    Frame means are taken less the median of their capture's `bin_m` bin of reference range: a
+    bias that differs between captures or moves with range is the bias's and the conditions'
+    (bias + gain·range, `conditions.bias_sigma_m`), not a frame-to-frame drift."""
     res = log.range_m - log.reference_m
     ok = log.valid & np.isfinite(res) & ~wrong_mask(res, log.reference_m, wrong_m, wrong_rel)
     f = log.frame[ok]
     e = res[ok]
     if f.size == 0:
         return 0.0, float("nan")
-    _, inv, count = np.unique(f, return_inverse=True, return_counts=True)
+    _, first, inv, count = np.unique(f, return_index=True, return_inverse=True, return_counts=True)
     mean = np.bincount(inv, weights=e) / count
     use = count[inv] >= 2
     if use.sum() < 6:
@@ -119,7 +125,12 @@ def _common_mode(log: ZoneLog, wrong_m: float, wrong_rel: float) -> tuple[float,
     k = float(np.median(count[count >= 2]))
     diff = (e - mean[inv])[use]
     s_i = robust_sigma(diff) / math.sqrt(max(1.0 - 1.0 / k, 1e-6))
-    s_mean = robust_sigma(mean[count >= 2])
+    cell = log.captures[ok][first] * 10_000 + np.floor(log.reference_m[ok][first] / bin_m).astype(np.int64)
+    two = count >= 2
+    _, cell_inv = np.unique(cell[two], return_inverse=True)
+    m = mean[two]
+    medians = np.array([np.median(m[cell_inv == c]) for c in range(int(cell_inv.max()) + 1)])
+    s_mean = robust_sigma(m - medians[cell_inv])
     s_c = math.sqrt(max(s_mean**2 - s_i**2 / k, 0.0))
     return s_c, s_i
 
@@ -165,6 +176,7 @@ class FitResult:
     status10: list[dict[str, Any]] = field(default_factory=list)
     scene_gains: tuple[float, ...] = ()  # the target's per-zone gains (rows·cols), replays only
     dropped_frames: float = 0.0  # share of frames dropped whole where the replay surely sees the target
+    readout: ReadoutOffsets | None = None  # the zones' fitted measurement moments (sub-frames)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready summary (the `--json` output)."""
@@ -172,6 +184,7 @@ class FitResult:
                 "lag_ms": self.lag_ms, "wrong_fraction": self.wrong_fraction, "fitted": self.fitted,
                 "conditions": self.conditions, "status10": self.status10, "scene_gains": list(self.scene_gains),
                 "dropped_frames": self.dropped_frames,
+                "readout": None if self.readout is None else dataclasses.asdict(self.readout),
                 "zone_offsets_m": {str(k): v for k, v in self.zone_offsets_m.items()}, "note": self.note,
                 "bins": [{"real": r.as_dict(), "sim": s.as_dict()} for r, s in zip(self.real, self.sim, strict=True)],
                 "captures": [c.as_dict() for c in self.captures]}
@@ -331,11 +344,24 @@ def frame_dropout_rate(log: ZoneLog, profile: SensorProfile, reflectance: float,
     return float(all_lost[sure].mean()) if sure.any() else 0.0
 
 
-def _noise_terms(cells: _Cells, sim0: list[BinStats], drift: float, zone_sd: float) -> np.ndarray:
-    """Per cell: real σ² less the quiet replay's σ², drift² and zone² (what floor and growth explain)."""
-    s_real = np.array([b.sigma_m for b in cells.real])
-    s_shot = np.array([s.sigma_m if math.isfinite(s.sigma_m) else 0.0 for s in sim0])
-    return s_real**2 - s_shot**2 - drift**2 - zone_sd**2
+def _noise_terms(cells: _Cells, log: ZoneLog, sim_log: ZoneLog, edges: np.ndarray, zone_sd: float,
+                 kw: dict[str, Any]) -> np.ndarray:
+    """Per cell: the real zone-independent σ² (a frame's zones against their frame's mean,
+    `_common_mode`) less the quiet replay's and zone²: what floor and growth explain. Within a
+    frame, what the frame shares (the reference's timing, drift) cancels, so the per-zone jitter is
+    not confused with it: on the ETH flights that jitter grows with range (≈ 4 mm at 0.75 m, 15 mm at
+    2 m) whatever the speed, once the sub-frames' moments are in the replay (docs/PHYSICS.md §16.4)."""
+    out = np.full(len(cells.keys), np.nan)
+    real_cap, sim_cap = log.captures, sim_log.captures
+    for i, (c, b) in enumerate(cells.keys):
+        lo, hi = edges[b], edges[b + 1]
+        s_real = _common_mode(log.subset((real_cap == c) & (log.reference_m >= lo) & (log.reference_m < hi)),
+                              kw["wrong_m"], kw["wrong_rel"])[1]
+        s_sim = _common_mode(sim_log.subset((sim_cap == c) & (sim_log.reference_m >= lo) & (sim_log.reference_m < hi)),
+                             kw["wrong_m"], kw["wrong_rel"])[1]
+        if math.isfinite(s_real):
+            out[i] = s_real**2 - (s_sim if math.isfinite(s_sim) else 0.0) ** 2 - zone_sd**2
+    return out
 
 
 def _fit_zone_gains(log: ZoneLog, quiet: SensorProfile, edges: np.ndarray, reflectance: float, repeats: int, seed: int,
@@ -385,6 +411,7 @@ class _Core:
     sim0: list[BinStats]
     offsets: dict[int, float]
     quiet: SensorProfile
+    noise_y: np.ndarray  # per cell, what floor and growth explain (`_noise_terms`)
 
 
 def _fit_core(log: ZoneLog, base: SensorProfile, cells: _Cells, edges: np.ndarray, reflectance: float, *,
@@ -434,7 +461,7 @@ def _fit_core(log: ZoneLog, base: SensorProfile, cells: _Cells, edges: np.ndarra
     c_real, _ = _common_mode(log, kw["wrong_m"], kw["wrong_rel"])
     c_sim, _ = _common_mode(sim_log, kw["wrong_m"], kw["wrong_rel"])
     drift = math.sqrt(max(c_real**2 - c_sim**2, 0.0))
-    y = _noise_terms(cells, sim0, drift, zone_sd)
+    y = _noise_terms(cells, log, sim_log, edges, zone_sd, kw)
     oky = np.isfinite(y)
     floor_m = growth = 0.0
     if oky.sum() >= 1:
@@ -443,7 +470,7 @@ def _fit_core(log: ZoneLog, base: SensorProfile, cells: _Cells, edges: np.ndarra
         floor_m, growth = math.sqrt(coef[0]), math.sqrt(coef[1])
     fitted = {"photons.signal_at_1m": budget, "noise.floor_m": floor_m, "noise.growth": growth,
               "noise.frame_drift_m": drift, "noise.bias_m": bias_m, "noise.gain": gain, "noise.zone_offset_m": zone_sd}
-    return _Core(fitted, gains, sim0, offsets, fitted_quiet)
+    return _Core(fitted, gains, sim0, offsets, fitted_quiet, y)
 
 
 MAD_SIGMA_VAR = 1.36
@@ -463,12 +490,11 @@ def _vf_slope(log: ZoneLog, quiet: SensorProfile, cells: _Cells, edges: np.ndarr
 
 def _own_values(log: ZoneLog, quiet: SensorProfile, cells: _Cells, sim0: list[BinStats], joint: dict[str, float],
                 edges: np.ndarray, reflectance: float, *, frames_per_bin: int, seed: int,
-                kw: dict[str, Any]) -> list[dict[str, float]]:
+                kw: dict[str, Any], y: np.ndarray) -> list[dict[str, float]]:
     """Each capture's own budget, floor and bias, with the joint fit's shape (zone gains, gain,
     growth, drift: `quiet`, the joint fit without noise) held, and the sampling variance
     of each (`var_*`: what the capture's finite frames alone would spread them by): the samples the
     `[conditions]` widths are estimated from."""
-    y = _noise_terms(cells, sim0, joint["noise.frame_drift_m"], joint["noise.zone_offset_m"])
     r_b = cells.range_m
     db = np.array([b.bias_m - (s.bias_m if math.isfinite(s.bias_m) else 0.0) for b, s in zip(cells.real, sim0, strict=True)])
     out: list[dict[str, float]] = []
@@ -600,7 +626,10 @@ def fit_profile(log: ZoneLog, base: SensorProfile, *, target_reflectance: float 
                            for name, rows in zip(log.capture_names, per_cap, strict=True))
         raise LogError(f"{log.source}: too few frames per bin to fit (need ≥ {min_frames} frames and ≥ {min_records} "
                        f"records in at least 2 bins; frames per bin: {counts})")
-    core = _fit_core(log, base, cells, edges, target_reflectance, frames_per_bin=frames_per_bin, seed=seed, kw=kw,
+    readout = readout_offsets(log, base.cols, log.scene.frame_period_s) if log.scene is not None else None
+    subframes = readout.tile if readout is not None and readout.tile else tuple(base.zones.subframes)
+    work = base if subframes == tuple(base.zones.subframes) else _with(base, zones__subframes=subframes)
+    core = _fit_core(log, work, cells, edges, target_reflectance, frames_per_bin=frames_per_bin, seed=seed, kw=kw,
                      fit_zone_offsets=fit_zone_offsets, min_records=min_records, min_frames=min_frames,
                      fit_zone_gains=zone_gains != "off")
     fitted, sim0, offsets = core.fitted, core.sim0, core.offsets
@@ -609,7 +638,7 @@ def fit_profile(log: ZoneLog, base: SensorProfile, *, target_reflectance: float 
     conditions: dict[str, Any] = {}
     if fit_conditions and n_caps > 1:
         own = _own_values(log, core.quiet, cells, sim0, fitted, edges, target_reflectance, frames_per_bin=frames_per_bin,
-                          seed=seed, kw=kw)
+                          seed=seed, kw=kw, y=core.noise_y)
         conditions = _conditions_from(own, fitted, log)
     status10 = status10_table(log)
     usable = [b for b in cells.real]
@@ -620,7 +649,7 @@ def fit_profile(log: ZoneLog, base: SensorProfile, *, target_reflectance: float 
     scene_gains = core.gains if zone_gains == "scene" and core.gains != tuple(base.zones.zone_gain) else ()
     dropped = frame_dropout_rate(log, core.quiet, target_reflectance, seed)
     text = _fitted_toml(base, log, fitted, conditions, target_reflectance, wrong_fraction, status10, device_gains,
-                        scene_gains, dropped)
+                        scene_gains, dropped, readout)
     prof = profile_from_toml_text(text, f"<fit of {base.name}>")
     pred = predicted_stats(prof, log, edges, repeats=report_repeats, seed=seed + 1, target_reflectance=target_reflectance,
                            zone_gains=scene_gains, **kw)
@@ -631,7 +660,7 @@ def fit_profile(log: ZoneLog, base: SensorProfile, *, target_reflectance: float 
     return FitResult(profile=prof, toml_text=text, real=pooled_real, sim=pooled_sim, fitted=fitted, source=log.source,
                      target_reflectance=target_reflectance, lag_ms=log.lag_ms, wrong_fraction=wrong_fraction,
                      zone_offsets_m=offsets, note=log.note, captures=caps, conditions=conditions, status10=status10,
-                     scene_gains=scene_gains, dropped_frames=dropped)
+                     scene_gains=scene_gains, dropped_frames=dropped, readout=readout)
 
 
 def _pool(sims: list[BinStats], reals: list[BinStats]) -> BinStats:
@@ -660,7 +689,8 @@ def _shifted_floor_range(base: SensorProfile, floor_m: float) -> list[float]:
 
 def _fitted_toml(base: SensorProfile, log: ZoneLog, fitted: dict[str, float], conditions: dict[str, Any],
                  reflectance: float, wrong_fraction: float, status10: list[dict[str, Any]],
-                 gains: tuple[float, ...] = (), scene_gains: tuple[float, ...] = (), dropped: float = 0.0) -> str:
+                 gains: tuple[float, ...] = (), scene_gains: tuple[float, ...] = (), dropped: float = 0.0,
+                 readout: ReadoutOffsets | None = None) -> str:
     """The base profile's TOML with the fitted values set and a provenance comment on top (a
     base that was itself fitted loses its old provenance block)."""
     text = base.toml_text
@@ -670,6 +700,8 @@ def _fitted_toml(base: SensorProfile, log: ZoneLog, fitted: dict[str, float], co
     text = set_toml_value(text, "noise", "enabled", True)
     if gains != tuple(base.zones.zone_gain):
         text = set_toml_value(text, "zones", "zone_gain", list(gains))
+    if readout is not None and readout.tile and readout.tile != tuple(base.zones.subframes):
+        text = set_toml_value(text, "zones", "subframes", list(readout.tile))
     names = [Path(n).name or n for n in log.capture_names]
     if not conditions and base.conditions.floor_sigma_m > 0:
         text = set_toml_value(text, "conditions", "floor_range_m", _shifted_floor_range(base, fitted["noise.floor_m"]))
@@ -689,6 +721,8 @@ def _fitted_toml(base: SensorProfile, log: ZoneLog, fitted: dict[str, float], co
     if scene_gains:
         prov.append("# Per-zone gains of the target as the captured zones see it (used in the replays, not written): "
                     + ", ".join(f"{z}: {scene_gains[z]:.3g}" for z in zs) + ".")
+    if readout is not None:
+        prov.append("# The " + readout.describe() + ".")
     prov.append(f"# Frames dropped whole where the replay surely sees the target: {dropped:.3f} (not written as "
                 "firmware.frame_dropout).")
     if conditions:

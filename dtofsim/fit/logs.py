@@ -343,7 +343,7 @@ def _eth_scene(t_tof: np.ndarray, t_meas: np.ndarray, t_d: np.ndarray, p_d: np.n
     scene = PanelScene(rotation=sensor_rotation(quat, roll_off, pitch_off) @ panel.mount(), position_m=pos, velocity_m_s=vel,
                        panel_x_m=s[:, 0], panel_y_m=s[:, 1] + panel.y_offset_m, panel_top_m=s[:, 2],
                        panel_width_m=panel.width_m, panel_reflectance=float(reflectance),
-                       floor_reflectance=panel.floor_reflectance, frame_period_s=period, timing_s=period)
+                       floor_reflectance=panel.floor_reflectance, frame_period_s=period, timing_s=panel.timing_width_s)
     calib = f"sensor attitude = Vicon − (roll {np.degrees(roll_off):+.1f}°, pitch {np.degrees(pitch_off):+.1f}°) from the floor"
     return scene, calib
 

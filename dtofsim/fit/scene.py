@@ -49,8 +49,11 @@ class EthPanel:
     the right) and `mount_pitch_deg` (> 0: up) turn the sensor against its floor-calibrated attitude
     (the floor fixes roll and pitch of the lower rows; these are what the panel's place in the
     centre zones adds). `floor_reflectance`: the grey mat the panel stands on (assumed; the
-    captures hardly constrain it). Measured with `calibrate_setup` on A0, A1, A2, A4 and A6 (and
-    any four of them give 0.68–0.73 m, −0.025–0 m, 0.0–1.0° and 1.4–1.6°; docs/PHYSICS.md §16).
+    captures hardly constrain it). `reference_timing_sd_ms`: σ of the moment a frame's Vicon
+    reference stands for against the moment the sensor measured it (every stream is stamped with
+    the ToF tick; `dtofsim.fit.readout.reference_timing_sd_ms`). Measured with `calibrate_setup` on
+    A0, A1, A2, A4 and A6 (and any four of them give 0.68–0.73 m, −0.025–0 m, 0.0–1.0° and
+    1.4–1.6°, and 8.5–15.3 ms; docs/PHYSICS.md §16).
     """
 
     width_m: float = 0.71
@@ -58,6 +61,13 @@ class EthPanel:
     mount_yaw_deg: float = 0.4
     mount_pitch_deg: float = 1.5
     floor_reflectance: float = 0.2
+    reference_timing_sd_ms: float = 12.7
+
+    @property
+    def timing_width_s(self) -> float:
+        """The reference timing error as `PanelScene.timing_s` (the width of a uniform draw with
+        that σ: σ·√12)."""
+        return self.reference_timing_sd_ms * math.sqrt(12.0) / 1000.0
 
     def mount(self) -> np.ndarray:
         """(3, 3) rotation of the sensor's axes by the mounting offsets, in the sensor frame."""
@@ -159,9 +169,9 @@ class PanelScene:
         frame_period_s: the ToF frame period (firmware.consecutive's previous frame is one
             period earlier).
         timing_s: timing uncertainty of the reference: a frame is measured at an unknown moment
-            within ±timing_s/2 of the time its reference is taken at (the ToF stamps are
-            rounded to the frame tick), so a simulated frame sees the scene that much earlier or
-            later, and the reference is off by velocity·offset, as the real one is.
+            within ±timing_s/2 of the time its reference is taken at (every stream is stamped with
+            the frame tick; `EthPanel.timing_width_s`), so a simulated frame sees the scene that
+            much earlier or later, and the reference is off by velocity·offset, as the real one is.
     """
 
     rotation: np.ndarray
@@ -257,7 +267,7 @@ def _with_setup(scene: PanelScene, old: EthPanel, new: EthPanel) -> PanelScene:
     from dataclasses import replace
 
     return replace(scene, rotation=scene.rotation @ old.mount().T @ new.mount(), panel_width_m=new.width_m,
-                   panel_y_m=scene.panel_y_m + (new.y_offset_m - old.y_offset_m))
+                   panel_y_m=scene.panel_y_m + (new.y_offset_m - old.y_offset_m), timing_s=new.timing_width_s)
 
 
 def calibrate_setup(logs: list, start: EthPanel = ETH_PANEL, min_range_m: float = 1.5) -> EthPanel:
@@ -268,10 +278,14 @@ def calibrate_setup(logs: list, start: EthPanel = ETH_PANEL, min_range_m: float 
     σ(k·(ln c − 2 ln r + a_i)), c the share of its iFoV on the panel, r the reference range, k and
     one a_i per capture (its photon budget) fitted alongside; records from `min_range_m` on, where
     a partly covered zone is near the detection threshold, so its validity shows where the panel
-    is. Geometry only: the budget, noise and firmware come from `sensors fit`."""
+    is. The reference's timing σ comes from the frame-mean residuals' growth with speed
+    (`dtofsim.fit.readout.reference_timing_sd_ms`). Geometry and timing only: the budget, noise
+    and firmware come from `sensors fit`."""
     from dataclasses import replace
 
     from scipy.optimize import minimize
+
+    from .readout import reference_timing_sd_ms  # readout → stats → logs → scene: not at import time
 
     data = []
     for lg in logs:
@@ -300,4 +314,6 @@ def calibrate_setup(logs: list, start: EthPanel = ETH_PANEL, min_range_m: float 
 
     x0 = np.r_[start.width_m, start.y_offset_m, start.mount_yaw_deg, start.mount_pitch_deg, 2.0, np.full(len(data), 2.5)]
     fit = minimize(nll, x0, method="Nelder-Mead", options={"maxiter": 4000, "xatol": 1e-3, "fatol": 1e-2})
-    return setup(fit.x)
+    timing = reference_timing_sd_ms(logs)
+    found = setup(fit.x)
+    return found if timing is None else replace(found, reference_timing_sd_ms=round(timing, 2))

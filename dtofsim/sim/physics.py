@@ -167,6 +167,18 @@ def previous_returns(returns: np.ndarray, motion_m: float, zone_cos: np.ndarray 
     return moved * then**2
 
 
+def subframe_returns(returns: np.ndarray, motion_m: float, zone_cos: np.ndarray | None,
+                     profile: SensorProfile) -> np.ndarray:
+    """(Z, B·oversample) returns of a sensor that reads its zones in sub-frames (`zones.subframes`)
+    while it moves `motion_m` per frame along its axis (> 0 towards the scene): a zone measured a
+    fraction s of a frame after the frame's middle sees every return nearer by motion·s·cos(zone
+    angle). On the ETH flights the centre zones are measured +25, −22, −8 and +5 ms from their
+    frame's middle: four sub-frames a quarter frame apart (docs/PHYSICS.md §16.4)."""
+    cos = np.ones(returns.shape[0]) if zone_cos is None else np.asarray(zone_cos, np.float64)
+    step = -motion_m * cos * profile.zones.subframe_offsets()
+    return shift_returns(returns, step, profile.histogram.bin_m / oversample(profile))
+
+
 def measure_returns(returns: np.ndarray, samples: ZoneSamples, profile: SensorProfile,
                     rng: np.random.Generator, keep_histogram: bool = True,
                     noise_rng: np.random.Generator | None = None, conditions: Conditions | None = None,
@@ -183,6 +195,8 @@ def measure_returns(returns: np.ndarray, samples: ZoneSamples, profile: SensorPr
     nrng = rng if noise_rng is None else noise_rng
     if cond is not None and cond.signal_scale != 1.0:
         returns = returns * cond.signal_scale
+    if cond is not None and cond.motion_m != 0.0 and profile.zones.subframes:
+        returns = subframe_returns(returns, cond.motion_m, zone_cos, profile)
     noisy = apply_noise(profile, cond)
     extra_sigma = None
     if noise_active(noisy):
