@@ -7,17 +7,33 @@ histogram; a short text summary. Works on a (Frame, Measurement) pair or a shard
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .atomic import atomic_output
+from .draw import (
+    BLACK,
+    WHITE,
+    Canvas,
+    PlotArea,
+    colour_bar,
+    hex_bgr,
+    line_step,
+    stamp,
+    text_size,
+    ticks,
+    turbo_bgr,
+    wrap_to_width,
+)
 from .frame import Frame, nearest_pixel
 from .labels import ACCURATE, LABELS, MISSING_CODES
 from .measurement import Measurement
+from .viz import depth_limits
 
-__all__ = ["default_zone", "locate_frame", "plot_histogram", "preview_index", "preview_panel", "zone_corners"]
+__all__ = ["HistogramAxis", "default_zone", "histogram_axis", "label_colours", "locate_frame", "plot_histogram",
+           "preview_image", "preview_index", "preview_panel", "zone_corners"]
 
 _MISSING_COLOURS = ["#9e9e9e", "#5c6bc0", "#26a69a", "#8d6e63", "#b0bec5", "#4dd0e1", "#37474f", "#ba68c8"]
 _WRONG_COLOURS = ["#e53935", "#fb8c00", "#d81b60", "#8e24aa", "#fdd835", "#6d4c41"]
@@ -58,26 +74,38 @@ def default_zone(m: Measurement) -> tuple[int, int]:
     return r // 2, c // 2
 
 
+PANEL_COLUMN_PX = 440
+"""Width of one image tile of the preview panel, pixels (the old 4.4-inch column at 100 dpi)."""
+
+
 def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, zone: tuple[int, int] | None = None,
                   title: str | None = None, bin_width_m: float | None = None, profile: Any = None) -> Path:
-    """Write a six-panel PNG of one frame and its measurement; returns the path.
+    """Write the six-panel PNG of one frame and its measurement (`preview_image`); returns the path.
 
     `zone` = (row, col) of the histogram to plot (default `default_zone`). `bin_width_m` (the
     profile's `histogram.bin_m`) puts the histogram on a range axis in metres, bin b centred at
-    (b + ½)·bin_m as the simulator bins it, with bin numbers on a secondary axis; `simulate
-    --preview` and shard previews both pass it. The figure is sized from the image's aspect
-    ratio, so panels fill it at any zone grid. `profile` (the measurement's `SensorProfile`)
-    supplies the bin width when `bin_width_m` is not given and, for a device that reports
-    perpendicular distance, puts the reported value on the histogram's radial axis (÷ cos of the
-    zone's centre-ray angle).
+    (b + ½)·bin_m as the simulator bins it, with bin numbers on a top axis; `simulate --preview`
+    and shard previews both pass it. `profile` (the measurement's `SensorProfile`) supplies the
+    bin width when `bin_width_m` is not given and, for a device that reports perpendicular
+    distance, puts the reported value on the histogram's radial axis (÷ cos of the zone's
+    centre-ray angle). Written atomically (temp file + rename).
     """
-    import matplotlib
+    from .viz import write_png
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-    from matplotlib.colors import BoundaryNorm, ListedColormap
-    from matplotlib.patches import Patch
-    from matplotlib.ticker import MaxNLocator
+    canvas = preview_image(frame, measurement, zone=zone, title=title, bin_width_m=bin_width_m, profile=profile)
+    return write_png(out_path, canvas.img)
+
+
+def preview_image(frame: Frame, measurement: Measurement, zone: tuple[int, int] | None = None,
+                  title: str | None = None, bin_width_m: float | None = None, profile: Any = None) -> Canvas:
+    """The preview panel as a `Canvas` (BGR image, every text's box, the named regions `rgb`, `gt`,
+    `zones`, `colour bar`, `labels`, `legend`, `histogram`, `summary`), drawn once with numpy and
+    OpenCV (`dtofsim.draw`): RGB with the zone grid and the zones (coloured by label, × without a
+    return, the histogram's zone ringed); GT planar depth and the zones' depth on one turbo scale
+    with its bar in metres; the zone labels with a legend naming every `dtofsim.LABELS` code and
+    its count; the zone's histogram; a summary and the simulation settings. Arguments as
+    `preview_panel`. The tiles follow the image's aspect (clipped to 0.4–1.4)."""
+    import cv2
 
     m = measurement
     rows, cols = m.shape
@@ -85,166 +113,248 @@ def preview_panel(frame: Frame, measurement: Measurement, out_path: str | Path, 
     if not (0 <= zone[0] < rows and 0 <= zone[1] < cols):
         raise ValueError(f"zone={zone}: outside the {rows}×{cols} zone grid")
     h, w = frame.shape
-    gt = np.where(frame.depth > 0, frame.depth, np.nan)
-    finite = np.concatenate([gt[np.isfinite(gt)], m.depth[m.valid & np.isfinite(m.depth)]])
-    vmin, vmax = (float(np.percentile(finite, 1)), float(np.percentile(finite, 99))) if finite.size else (0.0, 1.0)
-    if vmax <= vmin:
-        vmax = vmin + 1e-3
-    colours = label_colours()
-    uv = m.uv.reshape(-1, 2)
-    valid = m.valid.reshape(-1)
-    labels = m.label.reshape(-1)
-    # Marker area in points²: about a third of a zone cell's width on the 4.4-inch-wide image panel.
-    cell_pt = 4.4 * 72 / max(cols, 1)
-    marker = float(np.clip((0.45 * cell_pt) ** 2, 4.0, 120.0))
+    depth = np.asarray(m.depth, np.float64).reshape(-1)
+    valid = np.asarray(m.valid, bool).reshape(-1)
+    labels = np.asarray(m.label).reshape(-1).astype(np.int64)
+    ok = valid & np.isfinite(depth)
+    vmin, vmax = depth_limits(frame.depth, depth[ok])
+    colours = {c: hex_bgr(v) for c, v in label_colours().items()}
+    lut = np.zeros((256, 3), np.uint8)  # label code → BGR; unknown codes black
+    for code, bgr in colours.items():
+        lut[code] = bgr
 
-    # A fixed layout (inches, placed by hand): matplotlib's constrained layout draws the figure
-    # twice and took about a third of a preview's time; this panel's geometry is known up front.
-    col_in = 4.4  # one panel column, inches
-    img_in = col_in * min(max(h / w, 0.4), 1.4)
-    title_in = 0.3 if title else 0.0
-    fig_w, fig_h = 3 * col_in + 2.2, img_in + 5.2 + title_in
-    fig = plt.figure(figsize=(fig_w, fig_h))
+    margin, gap, col_w = 8, 34, PANEL_COLUMN_PX
+    img_h = int(round(col_w * min(max(h / w, 0.4), 1.4)))
+    bar = colour_bar(img_h, vmin, vmax, "planar depth (m), both panels", scale=0.85)
+    width = margin + 3 * col_w + 2 * gap + 10 + bar.shape[1] + margin
+    canvas = Canvas.blank(width, 3000)  # cropped to what is drawn at the end
+    y = margin
+    if title:
+        y = canvas.text(title, width / 2, y, 0.65, align="centre").y1 + 8
+    xs = [margin + i * (col_w + gap) for i in range(3)]
+    title_h = text_size("Ag", 0.5)[1] + text_size("Ag", 0.5)[2]
+    y_img = y + title_h + 5
 
-    def place(x_in: float, y_in: float, w_in: float, h_in: float):  # y from the top of the figure
-        return fig.add_axes((x_in / fig_w, 1 - (y_in + h_in) / fig_h, w_in / fig_w, h_in / fig_h))
+    # fit the image in its tile, keeping its aspect; zone centres follow the same scale
+    s = min(col_w / w, img_h / h)
+    tw, th = max(int(round(w * s)), 1), max(int(round(h * s)), 1)
+    ox, oy = (col_w - tw) // 2, (img_h - th) // 2
+    interp = cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR
 
-    top = title_in + 0.3
-    gap = 0.35
-    ax_rgb, ax_gt, ax_sparse = (place(0.3 + i * (col_in + gap), top, col_in, img_in) for i in range(3))
-    ax_bar = place(0.3 + 3 * col_in + 2 * gap + 0.15, top, 0.15, img_in)
-    low = top + img_in + 0.5
-    n_present = len(np.unique(m.label))
-    leg_in = 0.2 + 0.19 * n_present  # legend: one line a label
-    lab_in = max(3.9 - leg_in, 1.6)
-    ax_lab = place(0.75, low, col_in - 0.6, lab_in)
-    ax_leg = place(0.3, low + lab_in + 0.5, col_in, leg_in)
-    ax_hist = place(0.85 + col_in + gap, low + 0.3, col_in - 0.5, 3.55)
-    ax_txt = place(0.3 + 2 * (col_in + gap), low, col_in + 1.0, 4.5)
+    def tile(image: np.ndarray, background: int = 255) -> np.ndarray:
+        out = np.full((img_h, col_w, 3), background, np.uint8)
+        out[oy:oy + th, ox:ox + tw] = cv2.resize(image, (tw, th), interpolation=interp)
+        return out
 
-    ax = ax_rgb
-    ax.imshow(frame.rgb)
+    uv_px = np.asarray(m.uv, np.float64).reshape(-1, 2)
+    pts = np.stack([ox + (uv_px[:, 0] + 0.5) * s - 0.5, oy + (uv_px[:, 1] + 0.5) * s - 0.5], -1)
+    radius = float(np.clip(0.225 * tw / max(cols, 1), 1.0, 7.5))  # about a third of a zone cell
+
+    rgb_bgr = np.ascontiguousarray(np.asarray(frame.rgb, np.uint8)[..., ::-1])
+    rgb_tile = tile(rgb_bgr)
     corners = zone_corners(m.uv)
     if corners is not None:
-        from matplotlib.collections import LineCollection
+        grid = np.stack([ox + (corners[..., 0] + 0.5) * s - 0.5, oy + (corners[..., 1] + 0.5) * s - 0.5], -1)
+        lines = [np.round(line).astype(np.int32) for line in (*grid, *grid.transpose(1, 0, 2))]
+        over = rgb_tile.copy()
+        cv2.polylines(over, lines, False, WHITE, 1, cv2.LINE_AA)
+        alpha = 0.6 if rows * cols <= 256 else 0.35
+        rgb_tile = cv2.addWeighted(over, alpha, rgb_tile, 1 - alpha, 0)
+    stamp(rgb_tile, pts[valid], radius, lut[labels[valid]])
+    stamp(rgb_tile, pts[~valid], radius, WHITE, shape="cross")
+    zr = int(round(max(2 * radius, 6.0)))
+    zc = (int(round(pts[zone[0] * cols + zone[1], 0])), int(round(pts[zone[0] * cols + zone[1], 1])))
+    cv2.circle(rgb_tile, zc, zr, (0, 255, 255), 2, cv2.LINE_AA)
+    canvas.paste(rgb_tile, xs[0], y_img, name="rgb")
+    canvas.text(f"RGB, {rows}×{cols} zones (×: no return)", xs[0] + col_w / 2, y, 0.5, align="centre")
 
-        lw = 0.8 if rows * cols <= 256 else 0.3
-        lines = [*corners, *corners.transpose(1, 0, 2)]  # rows of corners, then columns
-        ax.add_collection(LineCollection(lines, colors="w", linewidths=lw, alpha=0.6))
-    pc = [colours.get(int(c), "k") for c in labels]
-    ax.scatter(uv[valid, 0], uv[valid, 1], s=marker, c=[pc[i] for i in np.flatnonzero(valid)], edgecolors="k",
-               linewidths=0.3)
-    ax.scatter(uv[~valid, 0], uv[~valid, 1], s=marker, marker="x", c="w", linewidths=0.8)
-    zu, zv = m.uv[zone]
-    ax.scatter([zu], [zv], s=max(marker * 4, 40.0), facecolors="none", edgecolors="yellow", linewidths=1.5)
-    ax.set(xlim=(-0.5, w - 0.5), ylim=(h - 0.5, -0.5))
-    ax.set_title(f"RGB, {rows}×{cols} zones (×: no return)", fontsize=10)
-    for image_ax in (ax_rgb, ax_gt, ax_sparse):  # pixel ticks say nothing here and cost a third of the drawing
-        image_ax.set_xticks([])
-        image_ax.set_yticks([])
+    canvas.paste(tile(turbo_bgr(frame.depth, vmin, vmax)), xs[1], y_img, name="gt")
+    canvas.text("ground-truth planar depth (black: none)", xs[1] + col_w / 2, y, 0.5, align="centre")
 
-    ax = ax_gt
-    ax.imshow(gt, cmap="turbo", vmin=vmin, vmax=vmax)
-    ax.set_title("ground-truth planar depth", fontsize=10)
+    grey = np.asarray(frame.rgb, np.float64).mean(-1)
+    faded = np.round(255 * 0.65 + 0.35 * grey).astype(np.uint8)
+    zones_tile = tile(np.repeat(faded[..., None], 3, -1))
+    stamp(zones_tile, pts[ok], radius * 1.22, turbo_bgr(depth[ok], vmin, vmax))
+    canvas.paste(zones_tile, xs[2], y_img, name="zones")
+    canvas.text(f"zone depth ({int(ok.sum())}/{rows * cols} valid)", xs[2] + col_w / 2, y, 0.5, align="centre")
+    canvas.paste(bar, xs[2] + col_w + 10, y_img, name="colour bar")
 
-    ax = ax_sparse
-    ax.imshow(frame.rgb.mean(-1), cmap="gray", alpha=0.35, vmin=0, vmax=255)
-    ok = valid & np.isfinite(m.depth.reshape(-1))
-    sc = ax.scatter(uv[ok, 0], uv[ok, 1], c=m.depth.reshape(-1)[ok], cmap="turbo", vmin=vmin, vmax=vmax,
-                    s=marker * 1.5, edgecolors="k", linewidths=0.3)
-    ax.set(xlim=(-0.5, w - 0.5), ylim=(h - 0.5, -0.5))
-    ax.set_title(f"zone depth ({int(ok.sum())}/{rows * cols} valid)", fontsize=10)
-    fig.colorbar(sc, cax=ax_bar, label="planar depth (m), both panels")
+    y_low = y_img + img_h + 22
+    bottoms = [_draw_labels(canvas, m, zone, lut, xs[0], y_low, col_w),
+               _draw_zone_histogram(canvas, m, zone, xs[1], y_low, col_w, bin_width_m, profile),
+               _draw_summary(canvas, frame, m, xs[2], y_low, width - margin - xs[2])]
+    canvas.img = canvas.img[:max(bottoms) + margin]
+    return canvas
 
-    ax = ax_lab
-    codes = sorted(LABELS)
-    cmap = ListedColormap([colours[c] for c in codes])
-    norm = BoundaryNorm(np.arange(len(codes) + 1) - 0.5, len(codes))
-    index_of = {c: i for i, c in enumerate(codes)}
-    lookup = np.zeros(256, np.int64)
-    lookup[list(index_of)] = list(index_of.values())
-    grid = lookup[np.asarray(m.label, np.uint8)]
-    ax.imshow(grid, cmap=cmap, norm=norm, interpolation="nearest")
-    ax.add_patch(matplotlib.patches.Rectangle((zone[1] - 0.5, zone[0] - 0.5), 1, 1, fill=False, ec="yellow", lw=2))
-    ax.set_title("zone labels (dtofsim.LABELS)", fontsize=10)
-    ax.set_xlabel("zone column", fontsize=8)
-    ax.set_ylabel("zone row", fontsize=8)
-    ax.tick_params(labelsize=8)
-    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
-    present = [c for c in codes if (m.label == c).any()]
-    handles = [Patch(color=colours[c], label=f"{c}: {LABELS[c]} ({int((m.label == c).sum())})") for c in present]
-    ax_leg.axis("off")
-    ax_leg.legend(handles=handles, loc="upper left", fontsize=7, frameon=False, borderaxespad=0.0,
-                  handlelength=1.2, labelspacing=0.3)
 
+def _draw_labels(canvas: Canvas, m: Measurement, zone: tuple[int, int], lut: np.ndarray, x: int, y: int,
+                 col_w: int) -> int:
+    """The zone-label grid with zone row/column axes, the histogram's zone outlined, and beneath
+    it a legend of every label code (colour, name, count; codes absent from the frame in grey).
+    Returns the y below it."""
+    import cv2
+
+    rows, cols = m.shape
+    y = canvas.text("zone labels (dtofsim.LABELS)", x + col_w / 2, y, 0.5, align="centre").y1 + 10
+    left = 58
+    cell = max(1, min((col_w - left - 10) // cols, 230 // rows))
+    gw, gh = cols * cell, rows * cell
+    gx = x + left + (col_w - left - gw) // 2
+    grid = cv2.resize(lut[np.asarray(m.label, np.uint8)], (gw, gh), interpolation=cv2.INTER_NEAREST)
+    cv2.rectangle(grid, (zone[1] * cell, zone[0] * cell), ((zone[1] + 1) * cell - 1, (zone[0] + 1) * cell - 1),
+                  (0, 255, 255), 2)
+    canvas.paste(grid, gx, y, name="labels")
+    area = PlotArea(gx, y, gx + gw, y + gh, (-0.5, cols - 0.5), (rows - 0.5, -0.5))
+    area.frame(canvas)
+    cticks = _integer_ticks(cols)
+    bottom = area.xticks(canvas, cticks, [str(int(c)) for c in cticks], size=0.38)
+    rticks = _integer_ticks(rows)
+    tick_left = area.yticks(canvas, rticks, [str(int(r)) for r in rticks], size=0.38)
+    bottom = canvas.text("zone column", gx + gw / 2, bottom + 4, 0.4, align="centre").y1
+    canvas.vertical_text("zone row", tick_left - 12, y + gh / 2, 0.4)
+    top = bottom + 12
+    size = 0.4
+    step = text_size("Ag", size)[1] + text_size("Ag", size)[2] + 5
+    yy = top
+    for code in sorted(LABELS):  # a discrete colour key: swatches touch, one entry a code
+        count = int((m.label == code).sum())
+        lines = wrap_to_width(f"{code}: {LABELS[code]} ({count})", col_w - 24, size)
+        cv2.rectangle(canvas.img, (x, yy), (x + 16, yy + len(lines) * step - 1), tuple(int(v) for v in lut[code]), -1)
+        cv2.rectangle(canvas.img, (x, yy), (x + 16, yy + len(lines) * step - 1), (90, 90, 90), 1)
+        for i, line in enumerate(lines):
+            canvas.text(("" if i == 0 else "   ") + line, x + 22, yy + 2 + i * step, size,
+                        BLACK if count else (140, 140, 140))
+        yy += len(lines) * step
+    canvas.regions["legend"] = (x, top, x + col_w, yy)
+    return yy
+
+
+def _integer_ticks(n: int) -> np.ndarray:
+    values, _ = ticks(0, n - 1, n=min(n, 8)) if n > 1 else (np.array([0.0]), 0)
+    return np.round(values[(values >= 0) & (values <= n - 1)]).astype(int)  # steps of ≥ 1: no repeats
+
+
+def _draw_zone_histogram(canvas: Canvas, m: Measurement, zone: tuple[int, int], x: int, y: int, col_w: int,
+                         bin_width_m: float | None, profile: Any) -> int:
+    """Title and plot of the chosen zone's histogram (`plot_histogram`); returns the y below it."""
+    rows, cols = m.shape
     label_text = LABELS.get(int(m.label[zone]), "?")
-    if m.histogram is not None:
-        if bin_width_m is None and profile is not None:
-            bin_width_m = float(profile.histogram.bin_m)
-        along = None
-        if profile is not None and profile.range.reports == "perpendicular":
-            from .sim.geometry import zone_rays
+    for line in wrap_to_width(f"zone ({zone[0]}, {zone[1]}) histogram: {int(m.label[zone])} {label_text}", col_w, 0.45):
+        y = canvas.text(line, x + col_w / 2, y, 0.45, align="centre").y1 + 3
+    box = (x + 64, y + 44, x + col_w - 6, y + 44 + 300)
+    if m.histogram is None:
+        canvas.text("no histogram stored", (box[0] + box[2]) / 2, (box[1] + box[3]) / 2, 0.5, align="centre",
+                    valign="middle")
+        canvas.regions["histogram"] = box
+        return box[3]
+    if bin_width_m is None and profile is not None:
+        bin_width_m = float(profile.histogram.bin_m)
+    along = None
+    if profile is not None and profile.range.reports == "perpendicular":
+        from .sim.geometry import zone_rays
 
-            cos = float(zone_rays(profile, samples=1).centre.reshape(rows, cols, 3)[zone][2])
-            along = float(m.range[zone]) / cos
-        plot_histogram(ax_hist, m.histogram[zone], float(m.range[zone]), bin_width_m, along_ray_m=along,
-                       offset_m=0.0 if profile is None else profile.histogram.offset_m)
-    else:
-        ax_hist.text(0.5, 0.5, "no histogram stored", ha="center", va="center", transform=ax_hist.transAxes)
-    ax_hist.set_title(_wrap(f"zone ({zone[0]}, {zone[1]}) histogram: {int(m.label[zone])} {label_text}", 64),
-                      fontsize=9)
+        cos = float(zone_rays(profile, samples=1).centre.reshape(rows, cols, 3)[zone][2])
+        along = float(m.range[zone]) / cos
+    plot_histogram(canvas, box, m.histogram[zone], float(m.range[zone]), bin_width_m, along_ray_m=along,
+                   offset_m=0.0 if profile is None else float(profile.histogram.offset_m))
+    return max(t.y1 for t in canvas.texts)
 
-    ax = ax_txt
-    ax.axis("off")
+
+@dataclass(frozen=True)
+class HistogramAxis:
+    """What `plot_histogram` put on its axes: each bin's x (radial distance in metres, or the bin
+    number when no bin width is known), the axis labels, and where the reported range is marked."""
+
+    x: np.ndarray
+    xlabel: str
+    top_label: str | None
+    marker_x: float | None
+    marker_label: str | None
+
+
+def histogram_axis(n_bins: int, range_m: float, bin_width_m: float | None, *, along_ray_m: float | None = None,
+                   offset_m: float = 0.0) -> HistogramAxis:
+    """The axis of a zone's histogram: bin b centred at (b + ½)·bin_m − offset_m metres of radial
+    distance, as `sim.histogram.splat_returns` bins it (`offset_m` the profile's
+    `histogram.offset_m`), with bin numbers on a top axis; the reported range marked at
+    `along_ray_m` when the device reports perpendicular distance (so the mark meets the peak).
+    Bin numbers only, said on the axis, when no bin width is known."""
+    b = np.arange(int(n_bins), dtype=np.float64)
+    if not bin_width_m:
+        return HistogramAxis(b, "bin (bin width unknown)", None, None, None)
+    x = (b + 0.5) * float(bin_width_m) - float(offset_m)
+    if not np.isfinite(range_m):
+        return HistogramAxis(x, "radial distance (m)", "bin", None, None)
+    label = f"reported {range_m:.3f} m" + ("" if along_ray_m is None else
+                                           f" (perpendicular; {along_ray_m:.3f} m along the ray)")
+    return HistogramAxis(x, "radial distance (m)", "bin", float(range_m if along_ray_m is None else along_ray_m),
+                         label)
+
+
+def plot_histogram(canvas: Canvas, box: tuple[int, int, int, int], hist: np.ndarray, range_m: float,
+                   bin_width_m: float | None, *, along_ray_m: float | None = None,
+                   offset_m: float = 0.0) -> HistogramAxis:
+    """Draw one zone's histogram as steps inside `box` (x0, y0, x1, y1 pixels of the plot area;
+    tick labels and axis titles go around it) on `histogram_axis`'s axis, the reported range as a
+    dashed red line with its legend; returns the axis."""
+    import cv2
+
+    hist = np.asarray(hist, np.float64)
+    axis = histogram_axis(hist.size, range_m, bin_width_m, along_ray_m=along_ray_m, offset_m=offset_m)
+    dx = float(axis.x[1] - axis.x[0]) if hist.size > 1 else 1.0
+    lo, hi = float(axis.x[0] - dx / 2), float(axis.x[-1] + dx / 2) if hist.size else 1.0
+    top = float(np.nanmax(hist)) * 1.05 if hist.size and np.nanmax(hist) > 0 else 1.0
+    area = PlotArea(*box, (lo, hi), (0.0, top))
+    edges = np.repeat(axis.x - dx / 2, 2)[1:]
+    edges = np.append(edges, axis.x[-1] + dx / 2)
+    area.polyline(canvas, edges, np.repeat(np.nan_to_num(hist), 2), (180, 119, 31), 1)  # matplotlib's C0 blue
+    area.frame(canvas)
+    xt, dec = ticks(lo, hi, n=6)
+    below = area.xticks(canvas, xt, [f"{v:.{dec}f}" for v in xt])
+    canvas.text(axis.xlabel, (box[0] + box[2]) / 2, below + 4, 0.45, align="centre")
+    yt, ydec = ticks(0.0, top, n=6)
+    left = area.yticks(canvas, yt, [f"{v:.{ydec}f}" for v in yt])
+    canvas.vertical_text("photon counts", left - 12, (box[1] + box[3]) / 2, 0.45)
+    if axis.top_label is not None and bin_width_m:
+        bt, bdec = ticks(0.0, float(hist.size), n=7)
+        above = area.xticks(canvas, bt, [f"{v:.{bdec}f}" for v in bt], side="top", size=0.38,
+                            data=(bt + 0.5) * float(bin_width_m) - float(offset_m))
+        canvas.text(axis.top_label, (box[0] + box[2]) / 2, above - 4, 0.4, align="centre", valign="baseline")
+    if axis.marker_x is not None and axis.marker_label is not None:
+        red = (40, 39, 214)  # matplotlib's C3
+        area.vline(canvas, axis.marker_x, red, thickness=2)
+        lines = wrap_to_width(axis.marker_label, box[2] - box[0] - 56, 0.4)
+        ly = box[1] + 10
+        lx = box[2] - 12 - max(text_size(line, 0.4)[0] for line in lines)
+        below = ly + len(lines) * line_step(0.4)
+        cv2.rectangle(canvas.img, (lx - 38, ly - 5), (box[2] - 5, below + 2), WHITE, -1)  # a legend box over the plot
+        cv2.rectangle(canvas.img, (lx - 38, ly - 5), (box[2] - 5, below + 2), (200, 200, 200), 1)
+        cv2.line(canvas.img, (lx - 32, ly + 6), (lx - 23, ly + 6), red, 2)
+        cv2.line(canvas.img, (lx - 17, ly + 6), (lx - 8, ly + 6), red, 2)
+        canvas.lines(lines, lx, ly, 0.4)
+    canvas.regions["histogram"] = box
+    return axis
+
+
+def _draw_summary(canvas: Canvas, frame: Frame, m: Measurement, x: int, y: int, width: int) -> int:
+    """The frame in numbers (source, sizes, counts, median zone − GT error) and the simulation
+    settings, wrapped to `width` pixels; returns the y below them."""
+    rows, cols = m.shape
+    h, w = frame.shape
     gt_at = _gt_at(frame, m)
     err = np.abs(m.depth - gt_at)[m.valid & np.isfinite(gt_at)]
-    lines = [
+    facts = [
         f"source: {frame.source or '-'}",
         f"image {w}×{h}, zones {rows}×{cols}",
         f"valid {int(m.valid.sum())}, wrong {int(m.wrong.sum())}, missing {int((~m.valid).sum())}",
         f"|zone − GT at its pixel|: median {np.median(err):.3f} m" if err.size else "no valid zone on GT",
     ]
-    text = "\n".join(_wrap(line, 60) for line in lines) + ("\n\n" + _wrap(m.config, 60) if m.config else "")
-    ax.text(0.0, 1.0, text, va="top", ha="left", fontsize=7.5, family="monospace", transform=ax.transAxes)
-    if title:
-        fig.suptitle(title, fontsize=12, y=1 - 0.06 / fig_h, va="top")
-    out = Path(out_path)
-    try:
-        with atomic_output(out, suffix=".png") as tmp:
-            fig.savefig(tmp, dpi=100)
-    finally:
-        plt.close(fig)
-    return out
-
-
-def plot_histogram(ax, hist: np.ndarray, range_m: float, bin_width_m: float | None, *,
-                   along_ray_m: float | None = None, offset_m: float = 0.0) -> None:
-    """One zone's histogram on `ax`: against radial distance in metres (bin b centred at
-    (b + ½)·bin_m − offset_m, as `sim.histogram.splat_returns` bins it; `offset_m` the profile's
-    time offset `histogram.offset_m`) with bin numbers on a secondary top
-    axis, and the reported range as a dashed line (at `along_ray_m` when the device reports
-    perpendicular distance, so the line meets the peak); against bin numbers only when no bin
-    width is known."""
-    hist = np.asarray(hist, np.float64)
-    if bin_width_m:
-        bm = float(bin_width_m)
-        off = float(offset_m)
-        ax.step((np.arange(hist.size) + 0.5) * bm - off, hist, where="mid", color="C0")
-        if np.isfinite(range_m):
-            at = range_m if along_ray_m is None else along_ray_m
-            label = f"reported {range_m:.3f} m" + ("" if along_ray_m is None else
-                                                    f" (perpendicular; {along_ray_m:.3f} m along the ray)")
-            ax.axvline(at, color="C3", ls="--", label=label)
-            ax.legend(fontsize=8, loc="upper right")
-        ax.set_xlabel("radial distance (m)")
-        sec = ax.secondary_xaxis("top", functions=(lambda r: (r + off) / bm - 0.5, lambda b: (b + 0.5) * bm - off))
-        sec.set_xlabel("bin", fontsize=8)
-        sec.tick_params(labelsize=8)
-    else:  # no profile to convert with: bins only, said on the axis
-        ax.step(np.arange(hist.size), hist, where="mid", color="C0")
-        ax.set_xlabel("bin (bin width unknown)")
-    ax.set_ylabel("photon counts")
+    lines = [part for fact in facts for part in wrap_to_width(fact, width, 0.4)]
+    if m.config:
+        lines += ["", *wrap_to_width(m.config, width, 0.4)]
+    bottom = canvas.lines(lines, x, y, 0.4)
+    canvas.regions["summary"] = (x, y, x + width, bottom)
+    return bottom
 
 
 def _gt_at(frame: Frame, m: Measurement) -> np.ndarray:
@@ -252,12 +362,6 @@ def _gt_at(frame: Frame, m: Measurement) -> np.ndarray:
     xi, yi, inside = nearest_pixel(m.uv, frame.shape)
     d = frame.depth[yi, xi]
     return np.where(inside & (d > 0), d, np.nan)
-
-
-def _wrap(text: str, width: int) -> str:
-    import textwrap
-
-    return "\n".join(textwrap.wrap(text, width))
 
 
 def preview_index(directory: str | Path, index: int, out_path: str | Path, zone: tuple[int, int] | None = None) -> Path:

@@ -17,12 +17,10 @@ from typing import Any
 import numpy as np
 
 from .atomic import atomic_output
+from .draw import NO_DEPTH_BGR, colour_bar, turbo_bgr
 
-__all__ = ["capture_name", "colour_path", "depth_colour_image", "depth_limits", "prediction_panel", "render_panel",
+__all__ = ["NO_DEPTH_BGR", "capture_name", "colour_path", "depth_colour_image", "depth_limits", "prediction_panel", "render_panel",
            "write_depth_colour", "write_png", "zone_counts"]
-
-NO_DEPTH_BGR = (0, 0, 0)
-"""Colour of pixels without depth in the colourised images."""
 
 MIN_SPAN_M = 0.05
 """Narrowest colour scale: depth that varies by less (a flat wall's noise, an untrained model's
@@ -43,71 +41,19 @@ def depth_limits(*depths_m: np.ndarray) -> tuple[float, float]:
     return lo, hi
 
 
-def _turbo_bgr(depth_m: np.ndarray, vmin: float, vmax: float) -> np.ndarray:
-    import cv2
-
-    d = np.asarray(depth_m, np.float64)
-    known = np.isfinite(d) & (d > 0)
-    t = np.clip((np.where(known, d, vmin) - vmin) / (vmax - vmin), 0.0, 1.0)
-    bgr = cv2.applyColorMap(np.round(t * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
-    bgr[~known] = NO_DEPTH_BGR
-    return bgr
-
-
-def _ticks(vmin: float, vmax: float, n: int = 5) -> tuple[np.ndarray, int]:
-    """Round tick values inside [vmin, vmax] (steps of 1, 2 or 5 × 10^k) and the decimals they need."""
-    raw = (vmax - vmin) / max(n - 1, 1)
-    mag = 10 ** np.floor(np.log10(raw))
-    step = float(min((s * mag for s in (1, 2, 5, 10)), key=lambda s: abs(s - raw)))
-    start = np.ceil(vmin / step) * step
-    return np.arange(start, vmax + step * 1e-6, step), max(0, int(-np.floor(np.log10(step) + 1e-9)))
-
-
 def depth_colour_image(depth_m: np.ndarray, vmin: float | None = None, vmax: float | None = None,
                        label: str = "depth (m)") -> np.ndarray:
     """(H, W + bar, 3) uint8 BGR image: `depth_m` in turbo colours between `vmin` and `vmax`
     (default `depth_limits`), black where there is no depth, and a vertical colour bar on the
     right with tick values in metres and `label` written along it."""
-    import cv2
-
     if vmin is None or vmax is None:
         lo, hi = depth_limits(depth_m)
         vmin = lo if vmin is None else vmin
         vmax = hi if vmax is None else vmax
     if not vmax > vmin:
         vmax = vmin + MIN_SPAN_M
-    img = _turbo_bgr(depth_m, vmin, vmax)
-    h = img.shape[0]
-    scale = max(h / 480.0, 0.35)  # text size follows the image height
-    font, thick = cv2.FONT_HERSHEY_SIMPLEX, max(int(round(scale * 1.5)), 1)
-    pad = max(int(8 * scale), 3)
-    bar_w = max(int(22 * scale), 8)
-    text_w = max(cv2.getTextSize(f"{v:.{_ticks(vmin, vmax)[1]}f}", font, 0.5 * scale, thick)[0][0]
-                 for v in (vmin, vmax))
-    label_h = cv2.getTextSize(label, font, 0.5 * scale, thick)[0][1]
-    width = pad + bar_w + pad + text_w + pad + label_h + 2 * pad
-    side = np.full((h, width, 3), 255, np.uint8)
-    top, bottom = pad, h - pad
-    ramp = np.linspace(vmax, vmin, max(bottom - top, 2))[:, None] * np.ones((1, bar_w))
-    side[top:bottom, pad:pad + bar_w] = _turbo_bgr(ramp, vmin, vmax)
-    cv2.rectangle(side, (pad, top), (pad + bar_w - 1, bottom - 1), (0, 0, 0), 1)
-    ticks, decimals = _ticks(vmin, vmax)
-    for v in ticks:
-        y = int(round(bottom - 1 - (v - vmin) / (vmax - vmin) * (bottom - top - 1)))
-        cv2.line(side, (pad + bar_w, y), (pad + bar_w + pad // 2, y), (0, 0, 0), 1)
-        text = f"{v:.{decimals}f}"
-        th = cv2.getTextSize(text, font, 0.5 * scale, thick)[0][1]
-        cv2.putText(side, text, (pad + bar_w + pad, min(max(y + th // 2, th), h - 1)), font, 0.5 * scale,
-                    (0, 0, 0), thick, cv2.LINE_AA)
-    # the label, written bottom to top along the bar
-    lw, lh = cv2.getTextSize(label, font, 0.5 * scale, thick)[0]
-    flat = np.full((lh + 2 * pad, max(lw + 2, 1), 3), 255, np.uint8)
-    cv2.putText(flat, label, (1, lh + pad // 2), font, 0.5 * scale, (0, 0, 0), thick, cv2.LINE_AA)
-    strip = np.ascontiguousarray(np.rot90(flat))  # written bottom to top
-    x0 = width - strip.shape[1] - pad // 2
-    sh = min(strip.shape[0], h)
-    y0 = (h - sh) // 2
-    side[y0:y0 + sh, x0:x0 + strip.shape[1]] = strip[:sh]
+    img = turbo_bgr(depth_m, vmin, vmax)
+    side = colour_bar(img.shape[0], vmin, vmax, label, scale=max(img.shape[0] / 480.0, 0.35))  # text follows the height
     return np.concatenate([img, side], axis=1)
 
 
