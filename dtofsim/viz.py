@@ -4,9 +4,11 @@
 
 A uint16-millimetre depth PNG is exact but looks black in a viewer (1–5 m is 1000–5000 of 65535);
 `depth_colour_image` maps depth to the turbo colour map between two stated limits and draws a
-labelled colour bar beside it, with OpenCV only (no matplotlib: it is written on every
-`predict`). Pixels without depth (0, NaN) are black. The panels use matplotlib with a fixed
-layout (drawn once) and one colour scale per quantity, each with its bar.
+labelled colour bar beside it (`dtofsim.draw.colour_bar`, shared with `dtofsim.preview`), with
+OpenCV only (no matplotlib: it is written on every `predict`). Pixels without depth (0, NaN) are
+black. The `predict` and `render` panels use matplotlib with a fixed layout (drawn once) and one
+colour scale per quantity, each with its bar: both commands spend seconds to minutes before them
+(torch, Mitsuba), unlike `dtofsim preview`, which `dtofsim.preview` draws with OpenCV.
 """
 
 from __future__ import annotations
