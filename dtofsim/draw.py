@@ -259,7 +259,7 @@ class PlotArea:
     xlim: tuple[float, float]
     ylim: tuple[float, float]
 
-    def px(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def px(self, x: np.ndarray | float, y: np.ndarray | float) -> np.ndarray:
         """(N, 2) pixel coordinates of data points (x, y)."""
         (a, b), (c, d) = self.xlim, self.ylim
         u = self.x0 + (np.asarray(x, np.float64) - a) / (b - a) * (self.x1 - 1 - self.x0)
