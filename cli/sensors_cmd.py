@@ -340,7 +340,12 @@ def _fit_zone_log(log, base, out_path: str, target_reflectance: float, report_pa
         zs = sorted(set(int(z) for z in log.zone))
         click.echo("per-zone gains of the target as each zone sees it (replays only): "
                    + ", ".join(f"{z}: {res.scene_gains[z]:.3g}" for z in zs))
-    click.echo(f"frames dropped whole where the replay surely sees the target: {res.dropped_frames:.3f}")
+    fd = res.frame_dropout
+    near = (f" ({fd.frames} frames, all nearer than {fd.within_m:g} m: {fd.share_within:.3f} there"
+            + (", written as firmware.frame_dropout)" if fd.writes else ")")) if fd is not None and fd.frames else ""
+    click.echo(f"frames dropped whole where the replay surely sees the target: {res.dropped_frames:.3f}{near}")
+    if res.readout is not None:
+        click.echo(res.readout.describe())
     if len(res.captures) > 1:
         for c in res.captures:
             own = ", ".join(f"{k} = {v:.4g}" for k, v in c.own.items())

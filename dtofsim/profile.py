@@ -215,6 +215,10 @@ class Firmware:
                              "range (a range step per frame beyond it is status 10 too); 1000 = any detection counts", default=1000.0, lo=0.0, hi=1000.0)
     frame_dropout: float = spec("1", "probability that the device reports no target in a whole frame (a dropped frame, ST status 255 "
                                 "in every zone); with consecutive the frame after it loses its returns too", default=0.0, lo=0.0, hi=1.0)
+    frame_dropout_within_m: float = spec("m", "frame_dropout applies only to frames whose nearest zone (the mean range of its "
+                                         "sub-rays) is nearer than this (the VL53L5CX flights drop frames only within "
+                                         "0.75 m of the panel, PHYSICS.md §16.3); 1000 = any frame", default=1000.0, lo=0.0,
+                                         hi=1000.0)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -26,6 +26,7 @@ CENTRE = np.array([27, 28, 35, 36])
 
 def _with_subframes(value: str) -> str:
     text = dtofsim.load_profile("vl53l5cx").toml_text
+    text = "\n".join(line for line in text.splitlines() if not line.startswith("subframes ="))
     return text.replace("edge_gain = 0.8", f"edge_gain = 0.8\nsubframes = {value}")
 
 
@@ -48,6 +49,7 @@ def test_a_moving_sensor_reads_each_subframe_where_it_stood_then() -> None:
     base = dtofsim.load_profile("vl53l5cx")
     base = dataclasses.replace(base, noise=dataclasses.replace(base.noise, enabled=False),
                                firmware=dataclasses.replace(base.firmware, enabled=False))
+    base = _with(base, zones__subframes=())
     sub = _with(base, zones__subframes=(2, 1, 0, 3))
     frame = plane_frame(1.2, 0.45, base)
     motion = Conditions(motion_m=0.2)

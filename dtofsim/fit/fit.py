@@ -28,7 +28,8 @@ no longer fills the zones, a tilted drone, the reference's timing error) is not 
 
 Valid-but-wrong returns are counted apart (they calibrate `ra`, not the noise) and reported, as
 are the frames the device dropped whole where the replay surely sees the target
-(`frame_dropout_rate`: in the ETH flights only within 0.75 m of the panel, so not fitted as a rate).
+(`frame_dropout_rate`: in the ETH flights only within 0.75 m of the panel, so written with the range
+they occur in, `firmware.frame_dropout_within_m`).
 ST's status 10 is analysed against the flights' motion per frame (`status10_table`).
 Leave-one-capture-out validation is `dtofsim.fit.crossval`.
 """
@@ -177,6 +178,7 @@ class FitResult:
     scene_gains: tuple[float, ...] = ()  # the target's per-zone gains (rows·cols), replays only
     dropped_frames: float = 0.0  # share of frames dropped whole where the replay surely sees the target
     readout: ReadoutOffsets | None = None  # the zones' fitted measurement moments (sub-frames)
+    frame_dropout: FrameDropout | None = None  # the frames dropped whole, and where
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready summary (the `--json` output)."""
@@ -327,13 +329,32 @@ def _fit_budget(log: ZoneLog, quiet: SensorProfile, cells: _Cells, edges: np.nda
     return float(10 ** _golden(loss, math.log10(b0) - decades, math.log10(b0) + decades, iters))
 
 
+@dataclass(frozen=True)
+class FrameDropout:
+    """Frames the device dropped whole (`frame_dropout_rate`): the share among the frames where
+    the replay surely sees the target, the nearest 0.05 m above the farthest such frame
+    (`within_m`, inf: none dropped) and the share among the sure frames nearer than it."""
+
+    share: float
+    within_m: float
+    share_within: float
+    frames: int  # dropped frames
+
+    @property
+    def writes(self) -> bool:
+        """Enough dropped frames (≥ 3) to write `firmware.frame_dropout` and its range."""
+        return self.frames >= 3 and self.share_within > 0.0
+
+
 def frame_dropout_rate(log: ZoneLog, profile: SensorProfile, reflectance: float, seed: int, repeats: int = 2,
-                       margin: float = 3.0) -> float:
-    """The share of frames the device dropped whole: among the frames whose every selected zone the
+                       margin: float = 3.0) -> FrameDropout:
+    """The frames the device dropped whole: among the frames whose every selected zone the
     replay (without dropouts, at `margin` times less photon budget than `profile`'s, so that an
     uncertain budget does not matter) finds in every repeat, those in which the device reported
     none (status 255 everywhere, where the log has status codes). There the signal is far above the
-    threshold, so a frame without any return is a dropped frame, not a weak one."""
+    threshold, so a frame without any return is a dropped frame, not a weak one. In the ETH
+    flights they occur only within 0.75 m of the panel (PHYSICS.md §16.3), so the share is also
+    given within the range where they occur (`firmware.frame_dropout_within_m`)."""
     p = _with(profile, firmware__frame_dropout=0.0, photons__signal_at_1m=profile.photons.signal_at_1m / margin)
     sim = simulate_capture(p, log, seed=seed + 53, repeats=repeats, conditions=None, target_reflectance=reflectance)
     n = log.frame.size
@@ -341,13 +362,43 @@ def frame_dropout_rate(log: ZoneLog, profile: SensorProfile, reflectance: float,
     sure = np.bincount(idx, weights=(~sim.valid.reshape(repeats, n).all(axis=0)).astype(float), minlength=frames.size) == 0
     lost = ~log.valid & ((log.status == 255) | (log.status < 0))
     all_lost = np.bincount(idx, weights=(~lost).astype(float), minlength=frames.size) == 0
-    return float(all_lost[sure].mean()) if sure.any() else 0.0
+    ref = np.bincount(idx, weights=log.reference_m, minlength=frames.size) / np.bincount(idx, minlength=frames.size)
+    if not sure.any():
+        return FrameDropout(0.0, math.inf, 0.0, 0)
+    dropped = sure & all_lost
+    if not dropped.any():
+        return FrameDropout(0.0, math.inf, 0.0, 0)
+    within = math.floor(float(ref[dropped].max()) / 0.05 + 1.0) * 0.05  # the next 0.05 m above the farthest
+    near = sure & (ref < within)
+    return FrameDropout(float(dropped[sure].mean()), round(within, 2), float(dropped[near].mean()), int(dropped.sum()))
+
+
+def _zone_jitter(log: ZoneLog, wrong_m: float, wrong_rel: float) -> float:
+    """σ of a zone's residual against its frame's mean: the pooled within-frame variance
+    Σ(e − ē)² / Σ(n − 1) over frames with ≥ 2 valid zones (records beyond 5 robust σ of the
+    deviations left out). Not a robust σ (MAD): the zones' sub-frame moments make the deviations a
+    few discrete levels per frame, whose MAD falls between them and does not add to the noise's."""
+    res = log.range_m - log.reference_m
+    ok = log.valid & np.isfinite(res) & ~wrong_mask(res, log.reference_m, wrong_m, wrong_rel)
+    f, e = log.frame[ok], res[ok]
+    if f.size < 6:
+        return float("nan")
+    _, inv, count = np.unique(f, return_inverse=True, return_counts=True)
+    dev = e - (np.bincount(inv, weights=e) / count)[inv]
+    use = count[inv] >= 2
+    dev, inv = dev[use], inv[use]
+    if dev.size < 6:
+        return float("nan")
+    keep = np.abs(dev) <= 5.0 * max(robust_sigma(dev), 1e-6)
+    n = np.bincount(inv[keep], minlength=count.size)
+    dof = float(np.sum(np.maximum(n - 1, 0)))
+    return math.sqrt(float(np.sum(dev[keep] ** 2)) / dof) if dof > 0 else float("nan")
 
 
 def _noise_terms(cells: _Cells, log: ZoneLog, sim_log: ZoneLog, edges: np.ndarray, zone_sd: float,
                  kw: dict[str, Any]) -> np.ndarray:
     """Per cell: the real zone-independent σ² (a frame's zones against their frame's mean,
-    `_common_mode`) less the quiet replay's and zone²: what floor and growth explain. Within a
+    `_zone_jitter`) less the quiet replay's and zone²: what floor and growth explain. Within a
     frame, what the frame shares (the reference's timing, drift) cancels, so the per-zone jitter is
     not confused with it: on the ETH flights that jitter grows with range (≈ 4 mm at 0.75 m, 15 mm at
     2 m) whatever the speed, once the sub-frames' moments are in the replay (docs/PHYSICS.md §16.4)."""
@@ -355,10 +406,10 @@ def _noise_terms(cells: _Cells, log: ZoneLog, sim_log: ZoneLog, edges: np.ndarra
     real_cap, sim_cap = log.captures, sim_log.captures
     for i, (c, b) in enumerate(cells.keys):
         lo, hi = edges[b], edges[b + 1]
-        s_real = _common_mode(log.subset((real_cap == c) & (log.reference_m >= lo) & (log.reference_m < hi)),
-                              kw["wrong_m"], kw["wrong_rel"])[1]
-        s_sim = _common_mode(sim_log.subset((sim_cap == c) & (sim_log.reference_m >= lo) & (sim_log.reference_m < hi)),
-                             kw["wrong_m"], kw["wrong_rel"])[1]
+        s_real = _zone_jitter(log.subset((real_cap == c) & (log.reference_m >= lo) & (log.reference_m < hi)),
+                              kw["wrong_m"], kw["wrong_rel"])
+        s_sim = _zone_jitter(sim_log.subset((sim_cap == c) & (sim_log.reference_m >= lo) & (sim_log.reference_m < hi)),
+                             kw["wrong_m"], kw["wrong_rel"])
         if math.isfinite(s_real):
             out[i] = s_real**2 - (s_sim if math.isfinite(s_sim) else 0.0) ** 2 - zone_sd**2
     return out
@@ -660,7 +711,7 @@ def fit_profile(log: ZoneLog, base: SensorProfile, *, target_reflectance: float 
     return FitResult(profile=prof, toml_text=text, real=pooled_real, sim=pooled_sim, fitted=fitted, source=log.source,
                      target_reflectance=target_reflectance, lag_ms=log.lag_ms, wrong_fraction=wrong_fraction,
                      zone_offsets_m=offsets, note=log.note, captures=caps, conditions=conditions, status10=status10,
-                     scene_gains=scene_gains, dropped_frames=dropped, readout=readout)
+                     scene_gains=scene_gains, dropped_frames=dropped.share, frame_dropout=dropped, readout=readout)
 
 
 def _pool(sims: list[BinStats], reals: list[BinStats]) -> BinStats:
@@ -689,7 +740,7 @@ def _shifted_floor_range(base: SensorProfile, floor_m: float) -> list[float]:
 
 def _fitted_toml(base: SensorProfile, log: ZoneLog, fitted: dict[str, float], conditions: dict[str, Any],
                  reflectance: float, wrong_fraction: float, status10: list[dict[str, Any]],
-                 gains: tuple[float, ...] = (), scene_gains: tuple[float, ...] = (), dropped: float = 0.0,
+                 gains: tuple[float, ...] = (), scene_gains: tuple[float, ...] = (), dropped: FrameDropout | None = None,
                  readout: ReadoutOffsets | None = None) -> str:
     """The base profile's TOML with the fitted values set and a provenance comment on top (a
     base that was itself fitted loses its old provenance block)."""
@@ -700,6 +751,9 @@ def _fitted_toml(base: SensorProfile, log: ZoneLog, fitted: dict[str, float], co
     text = set_toml_value(text, "noise", "enabled", True)
     if gains != tuple(base.zones.zone_gain):
         text = set_toml_value(text, "zones", "zone_gain", list(gains))
+    if dropped is not None and dropped.writes:
+        text = set_toml_value(text, "firmware", "frame_dropout", round(dropped.share_within, 4))
+        text = set_toml_value(text, "firmware", "frame_dropout_within_m", dropped.within_m)
     if readout is not None and readout.tile and readout.tile != tuple(base.zones.subframes):
         text = set_toml_value(text, "zones", "subframes", list(readout.tile))
     names = [Path(n).name or n for n in log.capture_names]
@@ -723,8 +777,10 @@ def _fitted_toml(base: SensorProfile, log: ZoneLog, fitted: dict[str, float], co
                     + ", ".join(f"{z}: {scene_gains[z]:.3g}" for z in zs) + ".")
     if readout is not None:
         prov.append("# The " + readout.describe() + ".")
-    prov.append(f"# Frames dropped whole where the replay surely sees the target: {dropped:.3f} (not written as "
-                "firmware.frame_dropout).")
+    if dropped is not None and dropped.frames:
+        prov.append(f"# Frames dropped whole where the replay surely sees the target: {dropped.share:.3f} ({dropped.frames} "
+                    f"frames, all nearer than {dropped.within_m:g} m: {dropped.share_within:.3f} of the frames there"
+                    + ("; written as firmware.frame_dropout within that range)." if dropped.writes else "; too few to write)."))
     if conditions:
         prov.append("# Conditions between captures (drawn once per sequence): "
                     + ", ".join(f"{k} = {_fmt(v)}" for k, v in conditions.items()) + ".")

@@ -16,18 +16,20 @@ Two timing errors move a flying sensor's residuals with its speed, and they act 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .stats import robust_sigma
 
-__all__ = ["ReadoutOffsets", "readout_offsets", "reference_timing_sd_ms"]
+__all__ = ["ReadoutOffsets", "frame_mean_variance", "readout_offsets", "reference_timing_sd_ms"]
 
 
-def _full_frames(log, lo_m: float, hi_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(F,) axial velocity (m/s, > 0 towards the target), (F, Z) residuals (m) and the (Z,) zones of
-    the frames of `log` where every selected zone is valid, reference in [lo_m, hi_m)."""
+def _full_frames(log, lo_m: float, hi_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(F,) axial velocity (m/s, > 0 towards the target), (F, Z) residuals (m), the (Z,) zones and
+    the (F,) reference ranges of the frames of `log` where every selected zone is valid, reference
+    in [lo_m, hi_m)."""
     zones = np.unique(log.zone)
     order = np.lexsort((log.zone, log.frame))
     frames, counts = np.unique(log.frame[order], return_counts=True)
@@ -41,7 +43,30 @@ def _full_frames(log, lo_m: float, hi_m: float) -> tuple[np.ndarray, np.ndarray,
     sc = log.scene
     axis = sc.rotation[f][:, :, 2]
     v = np.einsum("ij,ij->i", sc.velocity_m_s[f], axis)
-    return v, log.range_m[rows] - log.reference_m[rows], zones
+    return v, log.range_m[rows] - log.reference_m[rows], zones, ref[ok]
+
+
+def _frame_means(logs: list, lo_m: float, hi_m: float, bin_m: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """(F,) axial speed and frame-mean residual of the frames with every selected zone valid, over
+    the captures of `logs` that have a scene, each frame less the median of its capture's `bin_m`
+    bin of reference range (a bias that differs between captures or moves with range is not a
+    frame-to-frame spread)."""
+    v_all, r_all = [], []
+    for lg in logs:
+        if lg.scene is None:
+            continue
+        for part in lg.split():
+            v, res, _, ref = _full_frames(part, lo_m, hi_m)
+            if v.size == 0:
+                continue
+            m = res.mean(axis=1)
+            _, cell = np.unique(np.floor(ref / bin_m).astype(np.int64), return_inverse=True)
+            medians = np.array([np.median(m[cell == c]) for c in range(int(cell.max()) + 1)])
+            v_all.append(np.abs(v))
+            r_all.append(m - medians[cell])
+    if not v_all:
+        return np.zeros(0), np.zeros(0)
+    return np.concatenate(v_all), np.concatenate(r_all)
 
 
 @dataclass(frozen=True)
@@ -78,7 +103,7 @@ def readout_offsets(log, cols: int, frame_period_s: float, k: int = 2, lo_m: flo
     is valid at `lo_m`–`hi_m` (nearer, the panel fills every zone; farther, zones drop out)."""
     if log.scene is None:
         return None
-    v, res, zones = _full_frames(log, lo_m, hi_m)
+    v, res, zones, _ = _full_frames(log, lo_m, hi_m)
     if v.size < min_frames or np.ptp(v) < 0.2:
         return None
     rel = res - res.mean(axis=1, keepdims=True)
@@ -102,25 +127,18 @@ def readout_offsets(log, cols: int, frame_period_s: float, k: int = 2, lo_m: flo
                           tile, tuple(float(m) for m in model), int(v.size))
 
 
-def reference_timing_sd_ms(logs: list, lo_m: float = 0.5, hi_m: float = 2.5, min_frames: int = 60) -> float | None:
-    """σ (ms) of the reference's timing error: the frame-mean residuals r (each capture less its
-    median) taken as normal with variance a + σ_t²·v² (v the axial speed), by maximum likelihood over
-    frames, gross outliers (beyond 5 robust σ of all) left out; None where fewer than `min_frames`."""
+def frame_mean_variance(logs: list, lo_m: float = 0.5, hi_m: float = 2.5,
+                        min_frames: int = 60) -> tuple[float, float] | None:
+    """(a, b): the frame-mean residual r taken as normal with variance a + b·v² (v the axial
+    speed, m/s), by maximum likelihood over frames, gross outliers (beyond 5 robust σ of all) left
+    out; None where fewer than `min_frames`. b is the reference's timing variance (s²); a what
+    the frame shares at rest (the sensor's drift, and its zones' jitter over their number)."""
     from scipy.optimize import minimize
 
-    v_all, r_all = [], []
-    for lg in logs:
-        if lg.scene is None:
-            continue
-        v, res, _ = _full_frames(lg, lo_m, hi_m)
-        if v.size:
-            m = res.mean(axis=1)
-            v_all.append(np.abs(v))
-            r_all.append(m - np.median(m))
-    if not v_all:
+    v, r = _frame_means(logs, lo_m, hi_m)
+    if v.size == 0:
         return None
-    v, r = np.concatenate(v_all), np.concatenate(r_all)
-    keep = np.abs(r) <= 5.0 * robust_sigma(r)
+    keep = np.abs(r) <= 5.0 * max(robust_sigma(r), 1e-9)
     v, r = v[keep], r[keep]
     if v.size < min_frames:
         return None
@@ -129,6 +147,12 @@ def reference_timing_sd_ms(logs: list, lo_m: float = 0.5, hi_m: float = 2.5, min
         var = np.exp(x[0]) + np.exp(x[1]) * v**2
         return float(np.sum(np.log(var) + r**2 / var))
 
-    start = np.log([max(float(np.var(r)) / 2, 1e-8)] * 2)
+    start = np.log([max(float(np.var(r)) / 2, 1e-10)] * 2)
     fit = minimize(nll, start, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 2000})
-    return float(np.sqrt(np.exp(fit.x[1])) * 1000.0)
+    return float(np.exp(fit.x[0])), float(np.exp(fit.x[1]))
+
+
+def reference_timing_sd_ms(logs: list, lo_m: float = 0.5, hi_m: float = 2.5, min_frames: int = 60) -> float | None:
+    """σ (ms) of the reference's timing error: √b of `frame_mean_variance`."""
+    ab = frame_mean_variance(logs, lo_m, hi_m, min_frames)
+    return None if ab is None else math.sqrt(ab[1]) * 1000.0

@@ -285,7 +285,8 @@ def calibrate_setup(logs: list, start: EthPanel = ETH_PANEL, min_range_m: float 
 
     from scipy.optimize import minimize
 
-    from .readout import reference_timing_sd_ms  # readout → stats → logs → scene: not at import time
+    # readout → stats → logs → scene: imported here, not at import time
+    from .readout import reference_timing_sd_ms
 
     data = []
     for lg in logs:

@@ -35,6 +35,8 @@ def describe_firmware(profile: SensorProfile) -> str:
         rules += f", max_step_m={fw.max_step_m:g}"
     if fw.enabled and fw.frame_dropout > 0:
         rules += f", frame_dropout={fw.frame_dropout:g}"
+        if fw.frame_dropout_within_m < 1000.0:
+            rules += f" within {fw.frame_dropout_within_m:g} m"
     return f"firmware({rules}); reports={profile.range.reports}"
 
 
