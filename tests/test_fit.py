@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import re
 from pathlib import Path
 
@@ -86,7 +87,7 @@ def test_fit_recovers_a_known_sensor(tmp_path: Path) -> None:
     assert res.fitted["photons.signal_at_1m"] == pytest.approx(1500.0, rel=0.35)
     assert np.hypot(res.fitted["noise.floor_m"], res.fitted["noise.frame_drift_m"]) == pytest.approx(0.03, rel=0.3)
     for r, s in zip(res.real, res.sim, strict=True):
-        if r.enough:
+        if r.enough and r.frames >= 10:  # the cross-validation's rule: a 5-frame bin's valid fraction spreads by ±0.2
             assert abs(r.valid_fraction - s.valid_fraction) <= 0.15 + 1e-9  # 0.55 − 0.4 is 0.15000000000000002
     prof = profile_from_toml_text(res.toml_text)
     assert prof.noise.enabled and prof.toml_text.startswith("# Fitted by `dtofsim sensors fit`")
@@ -254,7 +255,8 @@ def test_cli_fit_on_a0(shared_data: Path, tmp_path: Path, monkeypatch) -> None:
     assert res.exit_code == 0, res.output
     assert len(re.findall(r"lag -?\d+ ms", res.output)) == 1 and "valid real" in res.output  # the lag once
     prof = dtofsim.load_profile(out)
-    assert 0.005 <= prof.noise.floor_m <= 0.03
+    # the zones' own jitter at 1 m (floor and growth trade off on one flight; the replay holds shot noise and sub-frames)
+    assert 0.002 <= math.hypot(prof.noise.floor_m, prof.noise.growth) <= 0.03
     summary = json.loads(js.read_text())
     assert summary["lag_ms"] == pytest.approx(90, abs=40) and png.stat().st_size > 10_000
     assert titles == ["vl53l5cx fitted to Approach/A0"]  # the capture's name, not its absolute path

@@ -472,7 +472,10 @@ def _fit_core(log: ZoneLog, base: SensorProfile, cells: _Cells, edges: np.ndarra
     device in one condition."""
     from scipy.optimize import nnls
 
-    quiet = dataclasses.replace(base, noise=dataclasses.replace(base.noise, enabled=False))
+    # Without noise and without the base's whole-frame dropout: that is measured apart
+    # (`frame_dropout_rate`), so the fit does not depend on what the base says of it.
+    quiet = dataclasses.replace(base, noise=dataclasses.replace(base.noise, enabled=False),
+                                firmware=dataclasses.replace(base.firmware, frame_dropout=0.0))
     repeats = _repeats_for(cells, frames_per_bin)
     budget = _fit_budget(log, quiet, cells, edges, reflectance, repeats, seed, iters, kw)
     gains: tuple[float, ...] = tuple(base.zones.zone_gain)
@@ -757,7 +760,7 @@ def _fitted_toml(base: SensorProfile, log: ZoneLog, fitted: dict[str, float], co
     if readout is not None and readout.tile and readout.tile != tuple(base.zones.subframes):
         text = set_toml_value(text, "zones", "subframes", list(readout.tile))
     names = [Path(n).name or n for n in log.capture_names]
-    if not conditions and base.conditions.floor_sigma_m > 0:
+    if not conditions:  # the base's widths kept: its floor's bounds move with the floor (a point range too)
         text = set_toml_value(text, "conditions", "floor_range_m", _shifted_floor_range(base, fitted["noise.floor_m"]))
     if conditions:
         for key, value in conditions.items():
