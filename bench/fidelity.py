@@ -16,6 +16,8 @@
    histograms, real vs simulated planes of several distances and reflectances (reflectance-free).
 
     python bench/fidelity.py [--flights DIR ...] [--repeats 8] [--no-cv] [--tmf-log PATH] [--json out.json]
+    python bench/fidelity.py --only-cv --held-out A0 --json a0.json   # one fold a process, then:
+    python bench/fidelity.py --pool a0.json a1.json a2.json a4.json a6.json
 """
 
 from __future__ import annotations
@@ -187,6 +189,23 @@ def tmf8829_check(path: Path, seeds: int, profile: dtofsim.SensorProfile | None 
     return {"log": str(path), "bins": rows, "zones_with_peak": float(found.mean())}
 
 
+def pool_folds(paths: list[Path]) -> dict:
+    """The leave-one-flight-out figure of folds run as separate processes (`--json` of each)."""
+    ok = judged = 0
+    folds = []
+    for path in paths:
+        for fold in json.loads(path.read_text())["leave_one_flight_out"]["folds"]:
+            n_ok, n = sum(r["ok"] for r in fold["verdicts"]), len(fold["verdicts"])
+            ok, judged = ok + n_ok, judged + n
+            folds.append({"held_out": fold["held_out"], "ok": n_ok, "judged": n})
+            print(f"{Path(fold['held_out']).name} left out: {n_ok} of {n} flight-bins")
+    share = ok / judged if judged else math.nan
+    print(f"leave-one-flight-out, pooled: {ok} of {judged} flight-bins (≥ {CRITERIA['min_frames']} real frames) within "
+          f"±{CRITERIA['valid_tol']} valid fraction and σ ×{CRITERIA['sigma_ratio']} ({100 * share:.0f} %); "
+          f"goal ≥ 90 %: {'met' if share >= 0.9 else 'NOT met'}")
+    return {"folds": folds, "ok": ok, "judged": judged, "share": share, "goal_met": bool(share >= 0.9)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--flights", type=Path, nargs="*", default=None,
@@ -199,7 +218,12 @@ def main() -> None:
     ap.add_argument("--only-cv", action="store_true", help="run part 1 only (skip the shipped replay and TMF8829)")
     ap.add_argument("--tmf-log", type=Path, default=TMF_LOG, help="ams TMF8829 JSON log")
     ap.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
+    ap.add_argument("--pool", type=Path, nargs="+", default=None, metavar="JSON",
+                    help="print the pooled leave-one-flight-out figure of folds written by earlier runs' --json, and stop")
     args = ap.parse_args()
+    if args.pool:
+        pool_folds(args.pool)
+        return
     out: dict = {}
     flights = _flights(args.flights)
     if len(flights) >= 2:
