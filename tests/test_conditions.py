@@ -76,7 +76,8 @@ def test_one_draw_per_sequence_seed_zero_included() -> None:
 
 
 def test_conditions_act_on_budget_ambient_bias_and_floor() -> None:
-    prof = _nominal(BASE).replace(photons__signal_at_1m=2158.0)  # 3.2 m near the detection threshold
+    # 3.2 m near the detection threshold; a noise floor of its own, so that a condition can take it away
+    prof = _nominal(BASE).replace(photons__signal_at_1m=2158.0, noise__floor_m=0.02)
     frame = plane_frame(3.2, 0.45, prof)
 
     def run(cond: Conditions | None, n: int = 30):

@@ -23,7 +23,8 @@ def _ranges(prof: dtofsim.SensorProfile, d: float = 1.5, rho: float = 0.6, n: in
 
 
 def test_bias_shifts_range_and_histogram_alike() -> None:
-    prof = BASE.replace(noise__enabled=True, noise__bias_m=0.3)
+    prof = BASE.replace(noise__enabled=True, noise__bias_m=0.3, noise__floor_m=0.0, noise__growth=0.0,  # the bias alone
+                        noise__frame_drift_m=0.0, noise__gain=0.0)
     frame = plane_frame(1.5, 0.6, prof, width=128)
     a = dtofsim.simulate(frame, BASE, seed=0, preset="physical")
     b = dtofsim.simulate(frame, prof, seed=0, preset="physical")
@@ -31,7 +32,9 @@ def test_bias_shifts_range_and_histogram_alike() -> None:
     assert abs(np.nanmedian(b.range[CENTRE] - a.range[CENTRE]) - 0.3) < 0.02
     bin_m = prof.histogram.bin_m
     shift_bins = np.argmax(b.histogram[CENTRE], axis=-1) - np.argmax(a.histogram[CENTRE], axis=-1)
-    assert np.all(np.abs(shift_bins - 0.3 / bin_m) <= 2)
+    # the pulse's top spans ≈ 3 of its 6.4 bins (FWHM), so one zone's argmax moves by ±2 bins with the
+    # counts alone; the centre zones together move by the bias
+    assert abs(shift_bins.mean() - 0.3 / bin_m) <= 1 and np.all(np.abs(shift_bins - 0.3 / bin_m) <= 3)
 
 
 def test_floor_adds_spread_and_reported_sigma() -> None:

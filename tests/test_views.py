@@ -154,7 +154,10 @@ def test_mitsuba_data_cornell_box_views_and_units(shared_data: Path, tmp_path: P
                                   "--resolution", f"{W}x{H}", "--units-to-m", "0.001", "--views", "random",
                                   "--index", "1"])
     assert r.exit_code == 0, r.output
-    assert "warning:" not in r.output and " 0 valid" not in r.output
+    # in metres the box is seen: no warning, and zones with a return (valid, or taken by the firmware's
+    # rules: within 0.6 m the shipped VL53L5CX drops frames as the real one did, docs/PHYSICS.md §16.3)
+    assert "warning:" not in r.output
+    assert " 0 valid" not in r.output or "rejected by the firmware" in r.output or "dropped frame" in r.output
     out = tmp_path / "cbox"
     r = CliRunner().invoke(main, ["generate", "--sensor", "vl53l5cx", "--source", f"scene:{CBOX}", "--frames", "2",
                                   "--seed", "0", "--resolution", f"{W}x{H}", "--spp", "1", "--views", "jitter",

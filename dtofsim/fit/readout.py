@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .stats import robust_sigma
+from .robust import robust_sigma
 
 __all__ = ["ReadoutOffsets", "frame_mean_variance", "readout_offsets", "reference_timing_sd_ms"]
 

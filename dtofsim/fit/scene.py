@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..frame import Frame, intrinsics_matrix
+from .readout import reference_timing_sd_ms
 
 __all__ = ["ETH_PANEL", "EthPanel", "PanelScene", "calibrate_setup", "concat_scenes", "euler_zyx", "floor_offsets",
            "sensor_rotation",
@@ -284,9 +285,6 @@ def calibrate_setup(logs: list, start: EthPanel = ETH_PANEL, min_range_m: float 
     from dataclasses import replace
 
     from scipy.optimize import minimize
-
-    # readout → stats → logs → scene: imported here, not at import time
-    from .readout import reference_timing_sd_ms
 
     data = []
     for lg in logs:

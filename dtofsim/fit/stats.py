@@ -14,21 +14,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .logs import ZoneLog
+from .robust import MAD_TO_SIGMA, robust_sigma
 
-__all__ = ["BinStats", "bin_edges", "bin_stats", "robust_sigma", "zone_offsets"]
-
-MAD_TO_SIGMA = 1.4826
-"""σ of a normal distribution per median absolute deviation."""
-
-
-def robust_sigma(x: np.ndarray) -> float:
-    """1.4826·MAD: the σ of the bulk, insensitive to the few outliers a sensor log always has."""
-    x = np.asarray(x, np.float64)
-    x = x[np.isfinite(x)]
-    if x.size < 2:
-        return float("nan")
-    return float(MAD_TO_SIGMA * np.median(np.abs(x - np.median(x))))
-
+__all__ = ["MAD_TO_SIGMA", "BinStats", "bin_edges", "bin_stats", "robust_sigma", "zone_offsets"]
 
 @dataclass(frozen=True)
 class BinStats:

@@ -2,7 +2,8 @@
 metres (the mitsuba-data Cornell box: 800–1,359 "m"), a camera looking into the void.
 
 A frame is implausible for a profile when the median of its known depth lies beyond the profile's
-maximum range, or when no zone reports a target. `generate` warns once per job and process (not
+maximum range, or when no zone reports a target and the device's rules took none (a dropped
+frame, status 10 after one, is the device, not the scene). `generate` warns once per job and process (not
 per frame: pool workers pass it to the main process), `simulate` once for its frame; a median
 beyond ten times the range, or no zone at all, suggests `--units-to-m`.
 """
@@ -13,6 +14,7 @@ import logging
 
 import numpy as np
 
+from .. import labels as L
 from ..frame import Frame
 from ..measurement import Measurement
 from ..profile import SensorProfile
@@ -35,7 +37,8 @@ def implausible(frame: Frame, m: Measurement, profile: SensorProfile) -> str | N
         hint = ("scene units not metres? pass --units-to-m, e.g. 0.001 for millimetres" if median > 10 * max_m
                 else "zones beyond it report nothing")
         return f"{frame.source}: median depth {median:.4g} m is beyond the {profile.name} maximum range {max_m:g} m ({hint})"
-    if not np.asarray(m.valid).any():
+    firmware = np.isin(np.asarray(m.label), (L.DROPPED_FRAME, L.INCONSISTENT))  # returns the device's rules took
+    if not np.asarray(m.valid).any() and not firmware.any():
         return (f"{frame.source}: no zone of {profile.name} reports a target (depth {known.min():.3g}–"
                 f"{known.max():.3g} m, median {median:.3g} m: dark, glossy or out-of-range surfaces, or a "
                 f"scene file in other units than metres, see units_to_m / --units-to-m)")
