@@ -11,6 +11,7 @@ from scipy.ndimage import gaussian_filter1d
 
 import dtofsim
 from dtofsim.sim.geometry import zone_rays
+from dtofsim.sim.peaks import pulse_lag_m
 from dtofsim.sources.synthetic import synthetic_frame
 
 SENSORS = dtofsim.list_profiles()
@@ -41,7 +42,10 @@ def test_stored_values_are_the_reported_ones(sensor: str, preset: str, comps: se
     smooth = gaussian_filter1d(m.histogram.astype(np.float64), max(hs.pulse_sigma_m / hs.bin_m, 0.5), axis=-1)
     b = smooth.shape[-1]
     for r, c, k in zip(*np.nonzero(np.isfinite(m.targets)), strict=True):  # a few dozen returns per frame
-        tb = int(np.floor(m.targets[r, c, k] / cos[r, c] / hs.bin_m)) + 1  # +1: the padding below
+        # the peak's bin: the reported radial range plus what the device subtracts (the histogram's time
+        # offset, the pulse's lag, its reference delay: `peaks.detect_peaks`); +1: the padding below
+        at_m = m.targets[r, c, k] / cos[r, c] + hs.offset_m + pulse_lag_m(hs) + hs.reference_delay_m
+        tb = int(np.floor(at_m / hs.bin_m)) + 1
         h = np.concatenate([[-np.inf], smooth[r, c], [-np.inf]])  # an end bin can be a peak
         lo, hi = max(tb - 2, 1), min(tb + 3, b + 1)
         local_max = (h[lo:hi] >= h[lo - 1:hi - 1]) & (h[lo:hi] >= h[lo + 1:hi + 1])
