@@ -51,6 +51,7 @@ from .logs import LogError, ZoneLog
 from .provenance import write_provenance
 from .readout import ReadoutOffsets, readout_offsets
 from .replay import plane_frame, replay_span, simulate_capture
+from .robust import less_group_median
 from .stats import BinStats, bin_edges, bin_stats, robust_sigma, wrong_mask, zone_offsets
 
 __all__ = ["CaptureFit", "FitResult", "fit_profile", "frame_dropout_rate", "plane_frame", "predicted_stats",
@@ -105,6 +106,19 @@ def _mean_stats(reps: list[BinStats]) -> BinStats:
                                enough=True)
 
 
+def _frame_deviations(log: ZoneLog, wrong_m: float, wrong_rel: float) -> tuple[np.ndarray, ...] | None:
+    """The valid, not-wrong residuals of `log` by frame: (e, inv, count, first, mean): residual per
+    record, its frame's index, records per frame, a record of each frame, each frame's mean
+    residual; None where fewer than 6 records."""
+    res = log.range_m - log.reference_m
+    ok = log.valid & np.isfinite(res) & ~wrong_mask(res, log.reference_m, wrong_m, wrong_rel)
+    e = res[ok]
+    if e.size < 6:
+        return None
+    _, first, inv, count = np.unique(log.frame[ok], return_index=True, return_inverse=True, return_counts=True)
+    return e, inv, count, np.flatnonzero(ok)[first], np.bincount(inv, weights=e) / count
+
+
 def _common_mode(log: ZoneLog, wrong_m: float, wrong_rel: float, bin_m: float = 0.5) -> tuple[float, float]:
     """(σ of the per-frame shared residual, σ of the zone-independent residual), pooled over
     frames where ≥ 2 zones are valid: Var(mean) = σ_c² + σ_i²/k, Var(e − mean) = σ_i²(1 − 1/k).
@@ -112,26 +126,18 @@ def _common_mode(log: ZoneLog, wrong_m: float, wrong_rel: float, bin_m: float = 
     Frame means are taken less the median of their capture's `bin_m` bin of reference range: a
     bias that differs between captures or moves with range is the bias's and the conditions'
     (bias + gain·range, `conditions.bias_sigma_m`), not a frame-to-frame drift."""
-    res = log.range_m - log.reference_m
-    ok = log.valid & np.isfinite(res) & ~wrong_mask(res, log.reference_m, wrong_m, wrong_rel)
-    f = log.frame[ok]
-    e = res[ok]
-    if f.size == 0:
+    got = _frame_deviations(log, wrong_m, wrong_rel)
+    if got is None:
         return 0.0, float("nan")
-    _, first, inv, count = np.unique(f, return_index=True, return_inverse=True, return_counts=True)
-    mean = np.bincount(inv, weights=e) / count
+    e, inv, count, first, mean = got
     use = count[inv] >= 2
     if use.sum() < 6:
         return 0.0, float("nan")
     k = float(np.median(count[count >= 2]))
-    diff = (e - mean[inv])[use]
-    s_i = robust_sigma(diff) / math.sqrt(max(1.0 - 1.0 / k, 1e-6))
-    cell = log.captures[ok][first] * 10_000 + np.floor(log.reference_m[ok][first] / bin_m).astype(np.int64)
+    s_i = robust_sigma((e - mean[inv])[use]) / math.sqrt(max(1.0 - 1.0 / k, 1e-6))
     two = count >= 2
-    _, cell_inv = np.unique(cell[two], return_inverse=True)
-    m = mean[two]
-    medians = np.array([np.median(m[cell_inv == c]) for c in range(int(cell_inv.max()) + 1)])
-    s_mean = robust_sigma(m - medians[cell_inv])
+    cell = log.captures[first] * 10_000 + np.floor(log.reference_m[first] / bin_m).astype(np.int64)
+    s_mean = robust_sigma(less_group_median(mean[two], cell[two]))
     s_c = math.sqrt(max(s_mean**2 - s_i**2 / k, 0.0))
     return s_c, s_i
 
@@ -363,10 +369,8 @@ def frame_dropout_rate(log: ZoneLog, profile: SensorProfile, reflectance: float,
     lost = ~log.valid & ((log.status == 255) | (log.status < 0))
     all_lost = np.bincount(idx, weights=(~lost).astype(float), minlength=frames.size) == 0
     ref = np.bincount(idx, weights=log.reference_m, minlength=frames.size) / np.bincount(idx, minlength=frames.size)
-    if not sure.any():
-        return FrameDropout(0.0, math.inf, 0.0, 0)
     dropped = sure & all_lost
-    if not dropped.any():
+    if not dropped.any():  # none dropped, or no frame where the replay surely sees the target
         return FrameDropout(0.0, math.inf, 0.0, 0)
     within = math.floor(float(ref[dropped].max()) / 0.05 + 1.0) * 0.05  # the next 0.05 m above the farthest
     near = sure & (ref < within)
@@ -378,15 +382,12 @@ def _zone_jitter(log: ZoneLog, wrong_m: float, wrong_rel: float) -> float:
     Σ(e − ē)² / Σ(n − 1) over frames with ≥ 2 valid zones (records beyond 5 robust σ of the
     deviations left out). Not a robust σ (MAD): the zones' sub-frame moments make the deviations a
     few discrete levels per frame, whose MAD falls between them and does not add to the noise's."""
-    res = log.range_m - log.reference_m
-    ok = log.valid & np.isfinite(res) & ~wrong_mask(res, log.reference_m, wrong_m, wrong_rel)
-    f, e = log.frame[ok], res[ok]
-    if f.size < 6:
+    got = _frame_deviations(log, wrong_m, wrong_rel)
+    if got is None:
         return float("nan")
-    _, inv, count = np.unique(f, return_inverse=True, return_counts=True)
-    dev = e - (np.bincount(inv, weights=e) / count)[inv]
+    e, inv, count, _, mean = got
     use = count[inv] >= 2
-    dev, inv = dev[use], inv[use]
+    dev, inv = (e - mean[inv])[use], inv[use]
     if dev.size < 6:
         return float("nan")
     keep = np.abs(dev) <= 5.0 * max(robust_sigma(dev), 1e-6)

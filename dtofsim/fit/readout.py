@@ -21,9 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .robust import robust_sigma
+from .robust import less_group_median, robust_sigma
 
-__all__ = ["ReadoutOffsets", "frame_mean_variance", "readout_offsets", "reference_timing_sd_ms"]
+__all__ = ["ReadoutOffsets", "readout_offsets", "reference_timing_sd_ms"]
 
 
 def _full_frames(log, lo_m: float, hi_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -59,11 +59,8 @@ def _frame_means(logs: list, lo_m: float, hi_m: float, bin_m: float = 0.5) -> tu
             v, res, _, ref = _full_frames(part, lo_m, hi_m)
             if v.size == 0:
                 continue
-            m = res.mean(axis=1)
-            _, cell = np.unique(np.floor(ref / bin_m).astype(np.int64), return_inverse=True)
-            medians = np.array([np.median(m[cell == c]) for c in range(int(cell.max()) + 1)])
             v_all.append(np.abs(v))
-            r_all.append(m - medians[cell])
+            r_all.append(less_group_median(res.mean(axis=1), np.floor(ref / bin_m).astype(np.int64)))
     if not v_all:
         return np.zeros(0), np.zeros(0)
     return np.concatenate(v_all), np.concatenate(r_all)
@@ -127,19 +124,17 @@ def readout_offsets(log, cols: int, frame_period_s: float, k: int = 2, lo_m: flo
                           tile, tuple(float(m) for m in model), int(v.size))
 
 
-def frame_mean_variance(logs: list, lo_m: float = 0.5, hi_m: float = 2.5,
-                        min_frames: int = 60) -> tuple[float, float] | None:
-    """(a, b): the frame-mean residual r taken as normal with variance a + b·v² (v the axial
-    speed, m/s), by maximum likelihood over frames, gross outliers (beyond 5 robust σ of all) left
-    out; None where fewer than `min_frames`. b is the reference's timing variance (s²); a what
-    the frame shares at rest (the sensor's drift, and its zones' jitter over their number)."""
+def reference_timing_sd_ms(logs: list, lo_m: float = 0.5, hi_m: float = 2.5, min_frames: int = 60) -> float | None:
+    """σ (ms) of the reference's timing error: the frame-mean residual r taken as normal with
+    variance a + σ_t²·v² (v the axial speed; a what the frame shares at rest: the sensor's drift,
+    its zones' jitter over their number), by maximum likelihood over frames, gross outliers
+    (beyond 5 robust σ of all) left out; None where fewer than `min_frames`."""
     from scipy.optimize import minimize
 
     v, r = _frame_means(logs, lo_m, hi_m)
-    if v.size == 0:
-        return None
-    keep = np.abs(r) <= 5.0 * max(robust_sigma(r), 1e-9)
-    v, r = v[keep], r[keep]
+    if v.size:
+        keep = np.abs(r) <= 5.0 * max(robust_sigma(r), 1e-9)
+        v, r = v[keep], r[keep]
     if v.size < min_frames:
         return None
 
@@ -149,10 +144,4 @@ def frame_mean_variance(logs: list, lo_m: float = 0.5, hi_m: float = 2.5,
 
     start = np.log([max(float(np.var(r)) / 2, 1e-10)] * 2)
     fit = minimize(nll, start, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 2000})
-    return float(np.exp(fit.x[0])), float(np.exp(fit.x[1]))
-
-
-def reference_timing_sd_ms(logs: list, lo_m: float = 0.5, hi_m: float = 2.5, min_frames: int = 60) -> float | None:
-    """σ (ms) of the reference's timing error: √b of `frame_mean_variance`."""
-    ab = frame_mean_variance(logs, lo_m, hi_m, min_frames)
-    return None if ab is None else math.sqrt(ab[1]) * 1000.0
+    return math.sqrt(math.exp(fit.x[1])) * 1000.0

@@ -9,7 +9,6 @@ peak detection exactly.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +16,7 @@ import numpy as np
 from .. import labels as L
 from ..frame import Frame
 from ..materials import MATERIALS
-from ..profile import SensorProfile
+from ..profile import Firmware, SensorProfile
 from .conditions import Conditions, apply_noise
 from .firmware import apply_validity
 from .geometry import ZoneRays, lookup_depth, normals_from_depth
@@ -224,25 +223,29 @@ def measure_returns(returns: np.ndarray, samples: ZoneSamples, profile: SensorPr
     st.histogram = counts.astype(np.float32) if keep_histogram else None
     _label_physics(st, profile)
     fw = profile.firmware
-    near = fw.frame_dropout_within_m >= 1000.0 or _nearest_zone_m(samples) < fw.frame_dropout_within_m
     prev_found = prev_range = None
     if fw.enabled and fw.consecutive:
         prev_found, prev_range = _previous_frame(st.valid, expected, returns, amb, cond, zone_cos, profile, nrng)
-        if fw.frame_dropout > 0 and nrng.random() < fw.frame_dropout and near:  # the previous frame was dropped
-            prev_found = np.zeros_like(prev_found)
-    dropped = bool(fw.enabled and fw.frame_dropout > 0 and nrng.random() < fw.frame_dropout and near)
+        if fw.frame_dropout > 0 and nrng.random() < fw.frame_dropout and _in_dropout_range(samples, fw):
+            prev_found = np.zeros_like(prev_found)  # the previous frame was dropped
+    dropped = bool(fw.enabled and fw.frame_dropout > 0 and nrng.random() < fw.frame_dropout
+                   and _in_dropout_range(samples, fw))
     apply_validity(st, profile, prev_found, prev_range, dropped)
     return st
 
 
-def _nearest_zone_m(samples: ZoneSamples) -> float:
-    """The frame's nearest zone: the smallest mean range of a zone's sub-rays that hit (inf: none)."""
+def _in_dropout_range(samples: ZoneSamples, fw: Firmware) -> bool:
+    """Whether `firmware.frame_dropout` applies to this frame: any frame, or one whose nearest zone
+    (the smallest mean range of a zone's sub-rays that hit) is nearer than `frame_dropout_within_m`.
+    Asked only after a dropout draw hits, so frames that keep their returns pay nothing."""
+    if fw.frame_dropout_within_m >= 1000.0:
+        return True
     fin = np.isfinite(samples.range_m)
     n = fin.sum(axis=1)
     if not n.any():
-        return math.inf
+        return False
     mean = np.where(fin, samples.range_m, 0.0).sum(axis=1)[n > 0] / n[n > 0]
-    return float(mean.min())
+    return bool(mean.min() < fw.frame_dropout_within_m)
 
 
 def _previous_frame(need: np.ndarray, expected: np.ndarray, returns: np.ndarray, amb: np.ndarray,
