@@ -36,7 +36,7 @@ def _full_frames(log, lo_m: float, hi_m: float) -> tuple[np.ndarray, np.ndarray,
     full = counts == zones.size
     starts = np.r_[0, np.cumsum(counts)[:-1]][full]
     rows = order[starts[:, None] + np.arange(zones.size)[None, :]]
-    ok = log.valid[rows].all(axis=1)
+    ok = log.valid[rows].all(axis=1) & np.isfinite(log.range_m[rows]).all(axis=1)  # a valid flag without a range: left out
     ref = log.reference_m[rows[:, 0]]
     ok &= (ref >= lo_m) & (ref < hi_m)
     rows, f = rows[ok], frames[full][ok]
