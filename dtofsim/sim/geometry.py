@@ -110,12 +110,11 @@ class DepthHits:
     """Where rays meet the ground-truth surface (flat arrays over rays).
 
     pixel: (N,) flat pixel index, -1 where the ray leaves the image or the GT is unknown.
-    point: (N, 3) camera-frame surface point (the ray's point at its pixel's GT depth);
-    range_m: (N,) distance from the ray origin.
+    range_m: (N,) distance from the ray origin to the surface point (the ray's point at its
+    pixel's GT depth), NaN where pixel is -1.
     """
 
     pixel: np.ndarray
-    point: np.ndarray
     range_m: np.ndarray
 
 
@@ -127,57 +126,54 @@ def lookup_depth(depth: np.ndarray, k: np.ndarray, origin: np.ndarray, dirs: np.
     there, move along the ray to that depth. Exact for a camera-centred ray (origin 0); for the
     few-cm baselines of dToF modules two iterations bring the parallax error far below a pixel
     except right at occlusion edges, where the sensor itself sees a mixed return anyway.
+    Works on the rays' x, y, z components as separate 1-D arrays (a (N, 3) broadcast costs
+    several times more per element).
     """
     h, w = depth.shape
     flat = depth.reshape(-1)
-    o = np.asarray(origin, np.float64)
+    ox, oy, oz = (float(v) for v in np.asarray(origin, np.float64))
     d = dirs.reshape(-1, 3)
+    dx, dy, dz = d[:, 0].copy(), d[:, 1].copy(), d[:, 2].copy()
     # start from the point at infinity (pure direction), i.e. the camera-centred answer
-    pix = _project_pixels(d, k, w, h)
+    pix = _project_pixels(dx, dy, dz, k, w, h)
     zval = np.where(pix >= 0, flat[np.maximum(pix, 0)], 0.0)
-    if not np.any(o):
+    if not (ox or oy or oz):
         iterations = 0  # a camera-centred ray meets the depth map where it projects
-    for _ in range(iterations):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = (zval - o[2]) / d[:, 2]
-        pix2 = _project_pixels(o + s[:, None] * d, k, w, h)
-        ok = (pix2 >= 0) & (zval > 0)
-        pix = np.where(ok, pix2, pix)
-        zval = np.where(pix >= 0, flat[np.maximum(pix, 0)], 0.0)
-    pix = np.where(zval > 0, pix, -1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        s = (zval - o[2]) / d[:, 2]  # distance along the unit ray to the GT depth of its pixel
-    point = o + s[:, None] * d
-    rng_m = np.where(pix >= 0, s, np.nan)
-    return DepthHits(pix, point, rng_m)
+        for _ in range(iterations):
+            s = (zval - oz) / dz
+            pix2 = _project_pixels(ox + s * dx, oy + s * dy, oz + s * dz, k, w, h)
+            ok = (pix2 >= 0) & (zval > 0)
+            pix = np.where(ok, pix2, pix)
+            zval = np.where(pix >= 0, flat[np.maximum(pix, 0)], 0.0)
+        pix = np.where(zval > 0, pix, -1)
+        s = (zval - oz) / dz  # distance along the unit ray to the GT depth of its pixel
+    return DepthHits(pix, np.where(pix >= 0, s, np.nan))
 
 
-def _pixel_index(uv: np.ndarray, w: int, h: int) -> np.ndarray:
-    """Flat pixel index of each point, -1 outside the image (what `nearest_pixel` gives, in one pass)."""
-    x = np.floor(uv[..., 0] + 0.5)
-    y = np.floor(uv[..., 1] + 0.5)
-    inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)  # False for NaN
-    with np.errstate(invalid="ignore"):  # ±inf coordinates (rays parallel to the image) make NaN outside
-        return np.where(inside, y * w + x, -1.0).astype(np.int64)
-
-
-def _project_pixels(points: np.ndarray, k: np.ndarray, w: int, h: int) -> np.ndarray:
-    """Flat pixel index of camera-frame points (N, 3), -1 outside the image or behind nothing."""
+def _project_pixels(px: np.ndarray, py: np.ndarray, pz: np.ndarray, k: np.ndarray, w: int, h: int) -> np.ndarray:
+    """Flat pixel index of camera-frame points (x, y, z components, each (N,)), -1 outside the
+    image or behind nothing."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / points[:, 2]
-        x = np.floor(k[0, 0] * points[:, 0] * inv + (k[0, 2] + 0.5))
-        y = np.floor(k[1, 1] * points[:, 1] * inv + (k[1, 2] + 0.5))
+        inv = 1.0 / pz
+        x = np.floor(k[0, 0] * px * inv + (k[0, 2] + 0.5))
+        y = np.floor(k[1, 1] * py * inv + (k[1, 2] + 0.5))
         inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
         return np.where(inside, y * w + x, -1.0).astype(np.int64)  # points at z = 0 give ±inf: outside
 
 
 def normals_from_depth(depth: np.ndarray, k: np.ndarray, pixel: np.ndarray) -> np.ndarray:
-    """Unit surface normals at flat pixel indices from depth-map central differences.
+    """(N, 3) unit surface normals at flat pixel indices from depth-map central differences.
 
     For P(u, v) = z·K⁻¹(u, v, 1), ∂P/∂u × ∂P/∂v ∝ (fx·z_u, fy·z_v, −(z + (u−cx)·z_u + (v−cy)·z_v))
     up to the factor z/(fx·fy); used for the cosθ term when a Frame has no normals. Only the
     sampled pixels are touched.
     """
+    return np.stack(normal_components(depth, k, pixel), axis=1)
+
+
+def normal_components(depth: np.ndarray, k: np.ndarray, pixel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`normals_from_depth` as its x, y, z components, each (N,) (what the simulator's cosθ reads)."""
     h, w = depth.shape
     p = np.maximum(pixel, 0)
     ys, xs = np.divmod(p, w)
@@ -188,10 +184,10 @@ def normals_from_depth(depth: np.ndarray, k: np.ndarray, pixel: np.ndarray) -> n
     zu = (flat[right] - flat[left]) / np.maximum(right - left, 1)
     zv = (flat[down] - flat[up]) / np.maximum((down - up) // w, 1)
     fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
-    n = np.empty((p.size, 3))
-    n[:, 0] = fx * zu
-    n[:, 1] = fy * zv
-    n[:, 2] = -(z + (xs - cx) * zu + (ys - cy) * zv)
-    norm = np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
+    nx = fx * zu
+    ny = fy * zv
+    nz = -(z + (xs - cx) * zu + (ys - cy) * zv)
+    norm = np.sqrt(nx * nx + ny * ny + nz * nz)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(norm > 0, n / norm, np.array([0.0, 0.0, -1.0]))
+        flat_ok = norm > 0
+        return (np.where(flat_ok, nx / norm, 0.0), np.where(flat_ok, ny / norm, 0.0), np.where(flat_ok, nz / norm, -1.0))

@@ -16,14 +16,15 @@ from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
+from scipy.ndimage import correlate1d, gaussian_filter1d
 from scipy.signal import oaconvolve
 
 if TYPE_CHECKING:
     from ..profile import Histogram, SensorProfile
 
 
-__all__ = ["OVERSAMPLE", "ambient_per_bin", "clean_histogram", "describe_histogram", "detected_mean", "oversample",
+__all__ = ["OVERSAMPLE", "ambient_per_bin", "clean_histogram", "describe_histogram", "detected_mean", "gaussian_rows",
+           "oversample",
            "poisson_counts",
            "pulse_histogram", "pulse_kernel", "record_counts", "splat_returns", "to_fine_grid"]
 
@@ -62,6 +63,25 @@ def splat_returns(zone: np.ndarray, range_m: np.ndarray, energy: np.ndarray, n_z
         ok = (b >= 0) & (b < bins)
         out += np.bincount(zone[ok] * bins + b[ok], weights=(energy * wgt)[ok], minlength=n_zones * bins)
     return out.reshape(n_zones, bins)
+
+
+@lru_cache(maxsize=64)
+def _gaussian_weights(sigma: float, truncate: float) -> np.ndarray:
+    """The kernel `gaussian_filter1d(·, sigma, truncate=truncate)` correlates with: its response
+    to a unit impulse (each weight times 1, plus zeros: the same numbers, bit for bit)."""
+    radius = int(truncate * float(sigma) + 0.5)
+    impulse = np.zeros(2 * radius + 1)
+    impulse[radius] = 1.0
+    w = gaussian_filter1d(impulse, sigma, mode="constant", truncate=truncate)
+    w.setflags(write=False)
+    return w
+
+
+def gaussian_rows(a: np.ndarray, sigma: float, mode: str, truncate: float) -> np.ndarray:
+    """`scipy.ndimage.gaussian_filter1d(a, sigma, axis=-1, mode=mode, truncate=truncate)`, with
+    the kernel made once per (sigma, truncate): the simulator filters two to four histograms a
+    frame, and making the kernel each time cost a third of the filtering."""
+    return correlate1d(a, _gaussian_weights(float(sigma), float(truncate)), axis=-1, mode=mode)
 
 
 def to_fine_grid(returns: np.ndarray, profile: SensorProfile) -> np.ndarray:
@@ -124,7 +144,7 @@ def clean_histogram(returns: np.ndarray, profile: SensorProfile) -> np.ndarray:
         sig = _tabulated(sig, hist_spec, oversample(profile))
     else:
         sigma_bins = hist_spec.pulse_sigma_m / hist_spec.bin_m
-        sig = gaussian_filter1d(sig, sigma_bins, axis=-1, mode="constant", truncate=4.0)
+        sig = gaussian_rows(sig, sigma_bins, "constant", 4.0)
     if hist_spec.crosstalk > 0:
         # (…, rows, cols, B): several frames' zones stacked row after row are leaked frame by frame
         grid = sig.reshape(-1, profile.rows, profile.cols, sig.shape[-1])

@@ -79,16 +79,22 @@ def range_shift_m(profile: SensorProfile, range_m: np.ndarray, reflectance: np.n
 
 def shift_returns(returns: np.ndarray, shift_m: np.ndarray, bin_m: float) -> np.ndarray:
     """(Z, B) returns moved later by `shift_m` per zone (fractional bins by linear interpolation;
-    energy moved past either end of the histogram is lost, as a real TDC would lose it)."""
+    energy moved past either end of the histogram is lost, as a real TDC would lose it).
+
+    Output bin j takes (1 − f)·in[j − k] + f·in[j − k − 1] (k, f the whole and fractional bins
+    of the shift; in[] is zero outside [0, B)): both terms come from one gather of B + 1 columns
+    of the zero-padded input, in[j − k − 1] for j = 0 … B."""
     z, b = returns.shape
     s = np.asarray(shift_m, np.float64) / bin_m
-    k = np.floor(s).astype(np.int64)
+    k = np.floor(s)
     f = (s - k)[:, None]
-    src = np.arange(b)[None, :] - k[:, None]  # output bin j takes (1 − f)·in[j − k] + f·in[j − k − 1]
-    a = np.where((src >= 0) & (src < b), np.take_along_axis(returns, np.clip(src, 0, b - 1), axis=1), 0.0)
-    src1 = src - 1
-    a1 = np.where((src1 >= 0) & (src1 < b), np.take_along_axis(returns, np.clip(src1, 0, b - 1), axis=1), 0.0)
-    return (1.0 - f) * a + f * a1
+    k = np.clip(k, -(b + 1), b + 1).astype(np.int64)  # a shift past ±(B + 1) bins leaves nothing either way
+    width = 3 * b + 4  # in[i] sits at column i + b + 2, so every i − k − 1 with |k| ≤ B + 1 is a column
+    padded = np.zeros((z, width), returns.dtype)
+    padded[:, b + 2 : 2 * b + 2] = returns
+    col = (np.arange(z) * width + (b + 1) - k)[:, None] + np.arange(b + 1)[None, :]  # flat index of in[j − k − 1]
+    g = padded.reshape(-1)[col]
+    return (1.0 - f) * g[:, 1:] + f * g[:, :-1]
 
 
 def centroid_range_m(returns: np.ndarray, bin_m: float) -> np.ndarray:

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from .histogram import pulse_histogram
+from .histogram import gaussian_rows, pulse_histogram
 
 if TYPE_CHECKING:
     from ..profile import Histogram, SensorProfile
@@ -46,11 +46,12 @@ class Peaks:
 
 def _vertex(fm: np.ndarray, f0: np.ndarray, fp: np.ndarray, floor: np.ndarray) -> np.ndarray:
     """Sub-bin offset of a peak from the log-parabola through three filtered bins (less the floor)."""
-    lf0, lfm, lfp = (np.log(np.maximum(v - floor, 1e-9)) for v in (f0, fm, fp))
+    lfm, lf0, lfp = np.log(np.maximum(np.stack(np.broadcast_arrays(fm, f0, fp)) - floor, 1e-9))
     den = lfm - 2.0 * lf0 + lfp
     with np.errstate(invalid="ignore", divide="ignore"):
         delta = np.where(den < 0, 0.5 * (lfm - lfp) / den, 0.0)
-    return np.clip(np.nan_to_num(delta), -0.5, 0.5)
+    delta[np.isnan(delta)] = 0.0  # ±inf are clipped to ±0.5 below
+    return np.minimum(np.maximum(delta, -0.5), 0.5)
 
 
 @lru_cache(maxsize=16)
@@ -90,23 +91,24 @@ def _filtered(counts: np.ndarray, profile: SensorProfile) -> tuple[np.ndarray, n
     z, b = counts.shape
     sigma_b = hs.pulse_sigma_m / hs.bin_m
     counts = counts.astype(np.float32, copy=False)
-    filt = gaussian_filter1d(counts, max(sigma_b, 0.5), axis=1, mode="nearest", truncate=3.0)
+    filt = gaussian_rows(counts, max(sigma_b, 0.5), "nearest", 3.0)
     # A Gaussian peak of N counts and width σ (pulse σ convolved with the matched filter σ)
     # has a filtered height N / (√(2π)·σ·√2); invert that to read net counts.
     eff_sigma = math.sqrt(2.0) * max(sigma_b, 0.5)
     gain = math.sqrt(2.0 * math.pi) * eff_sigma
     window = 4.0 * eff_sigma
     # Ambient floor: mean of the bins outside the strongest peak's window (firmware estimates
-    # ambient from bins without return; a trimmed mean costs O(B), no sort).
+    # ambient from bins without return; a trimmed mean costs O(B), no sort). The window is read
+    # from the counts padded with zeros on both sides, so no index needs clipping.
     half = int(math.ceil(window))
-    rows = np.arange(z)
     top1 = np.argmax(filt, axis=1)
-    span = np.arange(-half, half + 1)
-    idx = top1[:, None] + span[None, :]
-    in_range = (idx >= 0) & (idx < b)
-    inside = np.where(in_range, counts[rows[:, None], np.clip(idx, 0, b - 1)], 0.0).sum(axis=1, dtype=np.float64)
+    width = b + 2 * half
+    padded = np.zeros((z, width), np.float32)
+    padded[:, half : half + b] = counts
+    pick = (np.arange(z) * width + top1)[:, None] + np.arange(2 * half + 1)[None, :]
+    inside = padded.reshape(-1)[pick].sum(axis=1, dtype=np.float64)
     total = counts.sum(axis=1, dtype=np.float64)
-    n_out = b - in_range.sum(axis=1)
+    n_out = b - (np.minimum(top1 + half, b - 1) - np.maximum(top1 - half, 0) + 1)
     floor = np.where(n_out > 0, (total - inside) / np.maximum(n_out, 1), total / b)
     return counts, filt, top1, floor, gain, window
 
@@ -134,7 +136,8 @@ def detect_peaks(counts: np.ndarray, profile: SensorProfile) -> Peaks:
     k = ph.max_targets
     counts, filt, top1, floor, gain, window = _filtered(counts, profile)
     eff_sigma = window / 4.0
-    rows = np.arange(z)
+    flat = filt.reshape(-1)
+    base = (np.arange(z) * b)[:, None]  # flat index of each zone's first bin
     floor32 = floor.astype(np.float32)[:, None]
     # Candidates: the strongest bin, then repeatedly the strongest bin at least one pulse width
     # away from those taken (non-maximum suppression by masking a small window: O(Z·K·window),
@@ -142,36 +145,35 @@ def detect_peaks(counts: np.ndarray, profile: SensorProfile) -> Peaks:
     kk = min(k, b)
     sep = max(2.0, 2.355 * eff_sigma)
     sup = int(math.ceil(sep)) - 1
-    tops = [top1]
     if kk > 1:
+        tops = [top1]
         work = filt.copy()
-        offs = np.arange(-sup, sup + 1)
+        bins = np.arange(b)[None, :]
         for _ in range(1, kk):
-            cols_ = np.clip(tops[-1][:, None] + offs[None, :], 0, b - 1)
-            work[rows[:, None], cols_] = -np.inf
+            np.putmask(work, np.abs(bins - tops[-1][:, None]) <= sup, -np.inf)
             tops.append(np.argmax(work, axis=1))
-    top = np.stack(tops, axis=1)
-    f_top = filt[rows[:, None], top]
+        top = np.stack(tops, axis=1)
+    else:
+        top = top1[:, None]
+    f_top = flat[base + top]
+    fm = flat[base + np.maximum(top - 1, 0)]
+    fp = flat[base + np.minimum(top + 1, b - 1)]
     net_top = (f_top - floor32) * gain
     with np.errstate(invalid="ignore", divide="ignore"):
         snr_top = net_top / np.sqrt(np.maximum(net_top + floor32 * window, 1e-12))
     ok = (snr_top > ph.threshold_snr) & (net_top > ph.min_signal)
     if kk > 1:  # the global maximum is a local one; later candidates must be checked
-        f_left = np.where(top > 0, filt[rows[:, None], np.maximum(top - 1, 0)], -np.inf)
-        f_right = np.where(top < b - 1, filt[rows[:, None], np.minimum(top + 1, b - 1)], -np.inf)
+        f_left = np.where(top > 0, fm, -np.inf)
+        f_right = np.where(top < b - 1, fp, -np.inf)
         ok &= (f_top > f_left) & (f_top >= f_right) & np.isfinite(f_top)
     # Gaussian fit through (b−1, b, b+1) of the filtered histogram: log-parabola vertex.
-    rows = rows[:, None]
-    f0 = filt[rows, top]
-    fm = filt[rows, np.maximum(top - 1, 0)]
-    fp = filt[rows, np.minimum(top + 1, b - 1)]
-    delta = _vertex(fm, f0, fp, floor[:, None])
+    fl = floor[:, None]
+    delta = _vertex(fm, f_top, fp, fl)
     # The bin coordinate of the peak, less the time offset, (a tabulated, skewed pulse) the
     # detector's own mean lag on the clean pulse, which firmware calibrates out, and the delay of
     # the device's own zero (its reference peak) after zero-distance light.
     rng_m = (top + delta + 0.5) * hs.bin_m - hs.offset_m - pulse_lag_m(hs) - hs.reference_delay_m
-    sig = (f0 - floor[:, None]) * gain
-    fl = floor[:, None]
+    sig = (f_top - fl) * gain
     with np.errstate(invalid="ignore", divide="ignore"):
         # σ_r ≈ σ_pulse·√(N + 2·A·window)/N: shot-noise-limited timing of a Gaussian pulse.
         sigma = hs.pulse_sigma_m * np.sqrt(np.maximum(sig, 1e-9) + 2.0 * fl * window) / np.maximum(sig, 1e-9)
@@ -184,7 +186,8 @@ def detect_peaks(counts: np.ndarray, profile: SensorProfile) -> Peaks:
             order = np.argsort(~ok, axis=1, kind="stable")  # keep strength order, suppressed last
         else:
             order = np.argsort(np.where(ok, rng_m, np.inf), axis=1, kind="stable")
-        rng_m, sig, sigma, snr = (np.take_along_axis(a, order, axis=1) for a in (rng_m, sig, sigma, snr))
+        pick = (np.arange(z) * kk)[:, None] + order
+        rng_m, sig, sigma, snr = (a.reshape(-1)[pick] for a in (rng_m, sig, sigma, snr))
     if kk < k:
         pad = np.full((z, k - kk), np.nan)
         rng_m, sig, sigma, snr = (np.concatenate([a, pad], axis=1) for a in (rng_m, sig, sigma, snr))

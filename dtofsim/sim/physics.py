@@ -19,7 +19,7 @@ from ..materials import MATERIALS
 from ..profile import Firmware, SensorProfile
 from .conditions import Conditions, apply_noise
 from .firmware import apply_validity
-from .geometry import ZoneRays, lookup_depth, normals_from_depth
+from .geometry import ZoneRays, lookup_depth, normal_components
 from .histogram import (
     ambient_per_bin,
     clean_histogram,
@@ -102,9 +102,10 @@ def sample_zones(frame: Frame, profile: SensorProfile, rays: ZoneRays, rotation:
         refl = rgb_reflectance(frame.rgb.reshape(-1, 3)[safe])
     if frame.normals is not None:
         n = frame.normals.reshape(-1, 3)[safe].astype(np.float64)
+        nx, ny, nz = n[:, 0], n[:, 1], n[:, 2]
     else:
-        n = normals_from_depth(frame.depth, frame.intrinsics, safe)
-    cos = np.abs(np.einsum("ij,ij->i", n, dirs))
+        nx, ny, nz = normal_components(frame.depth, frame.intrinsics, safe)
+    cos = np.abs(nx * dirs[:, 0] + ny * dirs[:, 1] + nz * dirs[:, 2])
     r = hits.range_m
     with np.errstate(invalid="ignore", divide="ignore"):
         w = np.where(hit, refl * cos / np.square(r), 0.0) / s
