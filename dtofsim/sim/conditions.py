@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -90,7 +91,12 @@ def draw_conditions(profile: SensorProfile, seed: int, sample_id: int) -> Condit
     Always five draws in a fixed order (four standard normals, one uniform), so widening one
     distribution never changes the draws of another; a profile whose distributions have no width
     gives the nominal `Conditions()` without drawing."""
-    seq = sequence_of(sample_id, profile)
+    return _sequence_conditions(profile, int(seed), sequence_of(sample_id, profile))
+
+
+@lru_cache(maxsize=64)
+def _sequence_conditions(profile: SensorProfile, seed: int, seq: int) -> Conditions:
+    """One sequence's draw, made once: every frame of the sequence asks for it (a frozen record)."""
     if not _spread(profile):
         return Conditions(sequence=seq)
     c = profile.conditions

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .. import labels as L
+from .arrays import nan_to
 
 if TYPE_CHECKING:
     from ..profile import SensorProfile
@@ -55,7 +56,7 @@ def apply_validity(state: ZoneState, profile: SensorProfile, prev_found: np.ndar
     fw = profile.firmware
     if not fw.enabled:
         return
-    noisy = state.valid & (np.nan_to_num(state.sigma_m, nan=np.inf) > fw.max_sigma_m)
+    noisy = state.valid & (nan_to(state.sigma_m, np.inf) > fw.max_sigma_m)
     if noisy.any():
         state.invalidate(noisy, L.SIGMA_TOO_HIGH)
     if fw.consecutive and prev_found is not None:
@@ -79,8 +80,8 @@ def redraw_histograms(state: ZoneState, mask: np.ndarray, profile: SensorProfile
     from .peaks import single_return_histogram
 
     idx = np.nonzero(mask)[0]
-    amb = np.nan_to_num(state.ambient[idx], nan=0.0)[:, None]
-    sig = np.where(state.valid[idx], np.nan_to_num(state.signal[idx], nan=0.0), 0.0)
+    amb = nan_to(state.ambient[idx], 0.0)[:, None]
+    sig = np.where(state.valid[idx], nan_to(state.signal[idx], 0.0), 0.0)
     lam = amb + single_return_histogram(state.range_m[idx], sig, profile.histogram)
     state.histogram[idx] = rng.poisson(lam).astype(state.histogram.dtype)
 

@@ -70,6 +70,19 @@ def _base_offsets(rows: int, cols: int, samples: int, fill: float) -> tuple[np.n
 
 
 @lru_cache(maxsize=64)
+def _flat_offsets(rows: int, cols: int, samples: int, fill: float) -> tuple[np.ndarray, ...]:
+    """`_base_offsets` spread over every sub-ray, as (R·C·S,) arrays: zone-centre x, y and
+    sub-ray x, y (what `zone_rays` adds, without a broadcast per frame)."""
+    centre, sub = _base_offsets(rows, cols, samples, fill)
+    n_sub = sub.shape[0]
+    out = (np.repeat(centre[..., 0].reshape(-1), n_sub), np.repeat(centre[..., 1].reshape(-1), n_sub),
+           np.tile(sub[:, 0], rows * cols), np.tile(sub[:, 1], rows * cols))
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
+@lru_cache(maxsize=64)
 def _nominal(rows: int, cols: int, fov: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
     centre, _ = _base_offsets(rows, cols, 1, 1.0)
     pitch = np.deg2rad(np.array(fov) / np.array([cols, rows]))
@@ -84,16 +97,16 @@ def zone_rays(profile: SensorProfile, *, shift_zones: tuple[float, float] = (0.0
     (the `od` component, DEPTHOR++ §III-B) while `centre` stays nominal."""
     z = profile.zones
     n = z.samples if samples is None else samples
-    centre, sub = _base_offsets(z.rows, z.cols, n, z.fill_factor)
+    cx, cy, sx, sy = _flat_offsets(z.rows, z.cols, n, z.fill_factor)
     centre_dirs, pitch = _nominal(z.rows, z.cols, tuple(z.fov_deg))
     scale = pitch * np.asarray(fov_scale)
-    base = (centre + np.asarray(shift_zones)).reshape(-1, 1, 2)
-    ax = (base[..., 0] + sub[None, :, 0]) * scale[0]
-    ay = (base[..., 1] + sub[None, :, 1]) * scale[1]
+    ax = ((cx + float(shift_zones[0])) + sx) * scale[0]
+    ay = ((cy + float(shift_zones[1])) + sy) * scale[1]
     if roll_deg:
         c, s = np.cos(np.deg2rad(roll_deg)), np.sin(np.deg2rad(roll_deg))
         ax, ay = ax * c - ay * s, ax * s + ay * c
-    return ZoneRays(centre_dirs, _angles_to_dirs(ax, ay), (float(np.rad2deg(pitch[0])), float(np.rad2deg(pitch[1]))))
+    dirs = _angles_to_dirs(ax, ay).reshape(z.rows * z.cols, n * n, 3)
+    return ZoneRays(centre_dirs, dirs, (float(np.rad2deg(pitch[0])), float(np.rad2deg(pitch[1]))))
 
 
 def project(points_cam: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -176,13 +189,14 @@ def normal_components(depth: np.ndarray, k: np.ndarray, pixel: np.ndarray) -> tu
     """`normals_from_depth` as its x, y, z components, each (N,) (what the simulator's cosθ reads)."""
     h, w = depth.shape
     p = np.maximum(pixel, 0)
-    ys, xs = np.divmod(p, w)
+    ys = p // w
+    xs = p - ys * w
     flat = depth.reshape(-1)
-    left, right = np.where(xs > 0, p - 1, p), np.where(xs < w - 1, p + 1, p)
-    up, down = np.where(ys > 0, p - w, p), np.where(ys < h - 1, p + w, p)
+    has_left, has_right = xs > 0, xs < w - 1  # a border pixel differences with itself on that side
+    has_up, has_down = ys > 0, ys < h - 1
     z = flat[p].astype(np.float64)
-    zu = (flat[right] - flat[left]) / np.maximum(right - left, 1)
-    zv = (flat[down] - flat[up]) / np.maximum((down - up) // w, 1)
+    zu = (flat[p + has_right] - flat[p - has_left]) / np.maximum(has_right.astype(np.int64) + has_left, 1)
+    zv = (flat[p + w * has_down] - flat[p - w * has_up]) / np.maximum(has_down.astype(np.int64) + has_up, 1)
     fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
     nx = fx * zu
     ny = fy * zv

@@ -19,6 +19,8 @@ import numpy as np
 from scipy.ndimage import correlate1d, gaussian_filter1d
 from scipy.signal import oaconvolve
 
+from .arrays import nan_to
+
 if TYPE_CHECKING:
     from ..profile import Histogram, SensorProfile
 
@@ -54,7 +56,8 @@ def splat_returns(zone: np.ndarray, range_m: np.ndarray, energy: np.ndarray, n_z
     bin_m = bin_m / oversample
     if np.ndim(offset_m):
         offset_m = np.asarray(offset_m, np.float64)[zone]
-    x = np.nan_to_num((range_m + offset_m) / bin_m - 0.5, nan=-2.0, posinf=-2.0, neginf=-2.0)  # no GT: outside the bins
+    x = (range_m + offset_m) / bin_m - 0.5
+    x = np.where(np.isfinite(x), x, -2.0)  # no GT: outside the bins
     b0 = np.floor(x)
     frac = x - b0
     b0 = b0.astype(np.int64)
@@ -247,8 +250,8 @@ def pulse_histogram(position_m: np.ndarray, signal: np.ndarray, hs: Histogram) -
     `position_m` (Z,) of time-of-flight distance from the histogram's start, through the pulse."""
     b = hs.bins
     centres = (np.arange(b) + 0.5) * hs.bin_m
-    r = np.nan_to_num(np.asarray(position_m, np.float64), nan=-1e9)[:, None]
-    sig = np.maximum(np.nan_to_num(np.asarray(signal, np.float64), nan=0.0), 0.0)[:, None]
+    r = nan_to(np.asarray(position_m, np.float64), -1e9)[:, None]
+    sig = np.maximum(nan_to(np.asarray(signal, np.float64), 0.0), 0.0)[:, None]
     if hs.pulse_shape:
         u = OVERSAMPLE
         k, j0 = pulse_kernel(hs, u)

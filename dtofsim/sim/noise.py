@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .arrays import nan_to
+
 if TYPE_CHECKING:
     from ..profile import RangeNoise, SensorProfile
 
@@ -58,7 +60,7 @@ def zone_calibration(profile: SensorProfile) -> tuple[np.ndarray, np.ndarray]:
 
 def random_sigma_m(noise: RangeNoise, range_m: np.ndarray) -> np.ndarray:
     """σ of the random part per zone: √(floor² + (growth·r)² + drift²) (what the reported σ adds)."""
-    r = np.nan_to_num(np.asarray(range_m, np.float64), nan=0.0)
+    r = nan_to(np.asarray(range_m, np.float64), 0.0)
     return np.sqrt(noise.floor_m**2 + (noise.growth * r) ** 2 + noise.frame_drift_m**2)
 
 
@@ -67,10 +69,10 @@ def range_shift_m(profile: SensorProfile, range_m: np.ndarray, reflectance: np.n
     """(Z,) range error of each zone in this frame: bias + gain·r + per-zone calibration
     + walk·log2(0.5/ρ) + frame drift + N(0, floor² + (growth·r)²)."""
     n = profile.noise
-    r = np.nan_to_num(np.asarray(range_m, np.float64), nan=0.0)
+    r = nan_to(np.asarray(range_m, np.float64), 0.0)
     z = r.shape[0]
     offset, zgain = zone_calibration(profile)
-    rho = np.clip(np.nan_to_num(np.asarray(reflectance, np.float64), nan=0.5), 0.01, 1.0)
+    rho = np.clip(nan_to(np.asarray(reflectance, np.float64), 0.5), 0.01, 1.0)
     shift = n.bias_m + (n.gain + zgain) * r + offset + n.walk_m * np.log2(0.5 / rho)
     drift = rng.standard_normal() * n.frame_drift_m
     jitter = rng.standard_normal(z) * np.sqrt(n.floor_m**2 + (n.growth * r) ** 2)

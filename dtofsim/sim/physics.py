@@ -10,6 +10,7 @@ peak detection exactly.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -17,6 +18,7 @@ from .. import labels as L
 from ..frame import Frame
 from ..materials import MATERIALS
 from ..profile import Firmware, SensorProfile
+from .arrays import nan_to
 from .conditions import Conditions, apply_noise
 from .firmware import apply_validity
 from .geometry import ZoneRays, lookup_depth, normal_components
@@ -72,18 +74,35 @@ _LUMINANCE = _luminance_tables()
 
 def zone_gain(profile: SensorProfile) -> np.ndarray:
     """(Z,) optical gain per zone: `zones.zone_gain` where given; else `zones.edge_gain` on the
-    border of the grid, its square in the corners, 1 inside (PHYSICS.md §3)."""
-    if profile.zones.zone_gain:
-        return np.asarray(profile.zones.zone_gain, np.float64)
-    g = profile.zones.edge_gain
-    r, c = profile.rows, profile.cols
-    row = np.ones(r)
-    col = np.ones(c)
-    if r > 1:
-        row[[0, -1]] = g
-    if c > 1:
-        col[[0, -1]] = g
-    return np.outer(row, col).reshape(-1)
+    border of the grid, its square in the corners, 1 inside (PHYSICS.md §3). Read-only."""
+    zs = profile.zones
+    return _zone_gain(zs.rows, zs.cols, float(zs.edge_gain), tuple(zs.zone_gain or ()))
+
+
+@lru_cache(maxsize=32)
+def _zone_gain(r: int, c: int, g: float, table: tuple[float, ...]) -> np.ndarray:
+    if table:
+        out = np.asarray(table, np.float64)
+    else:
+        row = np.ones(r)
+        col = np.ones(c)
+        if r > 1:
+            row[[0, -1]] = g
+        if c > 1:
+            col[[0, -1]] = g
+        out = np.outer(row, col).reshape(-1)
+    out.setflags(write=False)
+    return out
+
+
+def _reflectance_at(rgb: np.ndarray, pixel: np.ndarray) -> np.ndarray:
+    """`rgb_reflectance` of the flat `pixel`s of an (H, W, 3) image: for uint8, each channel
+    read by its own flat index into the tables (no (N, 3) gather)."""
+    if rgb.dtype != np.uint8:
+        return rgb_reflectance(rgb.reshape(-1, 3)[pixel])
+    flat = rgb.reshape(-1)
+    at = pixel * 3
+    return _LUMINANCE[0][flat[at]] + _LUMINANCE[1][flat[at + 1]] + _LUMINANCE[2][flat[at + 2]]
 
 
 def sample_zones(frame: Frame, profile: SensorProfile, rays: ZoneRays, rotation: np.ndarray,
@@ -99,19 +118,19 @@ def sample_zones(frame: Frame, profile: SensorProfile, rays: ZoneRays, rotation:
     if frame.albedo is not None:
         refl = frame.albedo.reshape(-1)[safe].astype(np.float64)
     else:
-        refl = rgb_reflectance(frame.rgb.reshape(-1, 3)[safe])
+        refl = _reflectance_at(frame.rgb, safe)
     if frame.normals is not None:
         n = frame.normals.reshape(-1, 3)[safe].astype(np.float64)
         nx, ny, nz = n[:, 0], n[:, 1], n[:, 2]
     else:
         nx, ny, nz = normal_components(frame.depth, frame.intrinsics, safe)
     cos = np.abs(nx * dirs[:, 0] + ny * dirs[:, 1] + nz * dirs[:, 2])
-    r = hits.range_m
+    r = hits.range_m  # NaN where the ray sees no GT
     with np.errstate(invalid="ignore", divide="ignore"):
         w = np.where(hit, refl * cos / np.square(r), 0.0) / s
     w = w.reshape(z, s) * zone_gain(profile)[:, None]
     mat = frame.material.reshape(-1)[safe].reshape(z, s) if frame.material is not None else None
-    return ZoneSamples(np.where(hit, r, np.nan).reshape(z, s), w, np.where(hit, refl, np.nan).reshape(z, s), mat)
+    return ZoneSamples(r.reshape(z, s), w, np.where(hit, refl, np.nan).reshape(z, s), mat)
 
 
 def _empty_state(samples: ZoneSamples, profile: SensorProfile) -> ZoneState:
@@ -287,11 +306,13 @@ def _label_physics(st: ZoneState, profile: SensorProfile) -> None:
     st.targets_m = np.where((st.targets_m > rl.max_m) | (st.targets_m < rl.min_m), np.nan, st.targets_m)
     # A reported range far from every surface its sub-rays saw is a wrong value: multipath off
     # a mirror, the background through glass, or a spurious (ambient) / mixed peak.
-    tol = np.maximum(3.0 * np.nan_to_num(st.sigma_m, nan=0.0), profile.histogram.bin_m)
+    tol = np.maximum(3.0 * nan_to(st.sigma_m, 0.0), profile.histogram.bin_m)
     seen_at = st.range_m + profile.histogram.reference_delay_m  # a device's constant zero offset is not a wrong value
     with np.errstate(invalid="ignore"):
         gap = np.where(fin, np.abs(st.sample_range_m - seen_at[:, None]), np.inf).min(axis=1)
     off = st.valid & ~(gap <= tol)
+    if not off.any():
+        return
     wrong = np.full(st.n_zones, L.MIXED_EDGE, np.uint8)
     wrong = np.where(st.material_fraction(MATERIALS["transparent"]) > 0, L.TRANSPARENT, wrong)
     wrong = np.where(st.material_fraction(MATERIALS["mirror"]) > 0, L.MULTIPATH, wrong)

@@ -20,6 +20,7 @@ from ..frame import Frame
 from ..measurement import Measurement
 from ..profile import SensorProfile, load_profile
 from ..seeds import stage_rng
+from .arrays import nan_to
 from .baselines import BASELINES
 from .components.base import Stage, build_component
 from .conditions import Conditions, draw_conditions
@@ -193,7 +194,7 @@ def _to_measurement(state: ZoneState, prof: SensorProfile, frame: Frame, config:
         label=state.label.astype(np.uint8).reshape(r, c),
         uv=state.uv.astype(f32).reshape(r, c, 2),
         sigma=np.where(valid, state.sigma_m, np.nan).astype(f32).reshape(r, c),
-        signal=np.nan_to_num(state.signal, nan=0.0).astype(f32).reshape(r, c),
+        signal=nan_to(state.signal, 0.0).astype(f32).reshape(r, c),
         ambient=state.ambient.astype(f32).reshape(r, c),
         targets=targets.astype(f32).reshape(r, c, -1),
         image_shape=frame.shape,

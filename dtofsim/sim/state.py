@@ -67,6 +67,8 @@ class ZoneState:
     def invalidate(self, mask: np.ndarray, label: int) -> None:
         """Drop the returns under `mask` and record why: no range, σ, signal or target remains
         (a lost zone must not carry the truth the sensor never reported)."""
+        if not np.any(mask):  # most rules reject nothing in most frames
+            return
         self.valid = self.valid & ~mask
         self.label = np.where(mask, np.uint8(label), self.label).astype(np.uint8)
         for name in ("range_m", "sigma_m", "signal"):
@@ -79,6 +81,8 @@ class ZoneState:
         """Replace the primary range under `mask` with a wrong value and record why; the primary
         target becomes that value and the only one (σ and signal stay those of the return that was
         measured)."""
+        if not np.any(mask):
+            return
         self.range_m = np.where(mask, range_m, self.range_m)
         self.targets_m = np.where(np.asarray(mask)[:, None], np.nan, self.targets_m)
         self.targets_m[:, 0] = np.where(mask, self.range_m, self.targets_m[:, 0])
