@@ -81,10 +81,27 @@ def _gaussian_weights(sigma: float, truncate: float) -> np.ndarray:
 
 
 def gaussian_rows(a: np.ndarray, sigma: float, mode: str, truncate: float) -> np.ndarray:
-    """`scipy.ndimage.gaussian_filter1d(a, sigma, axis=-1, mode=mode, truncate=truncate)`, with
-    the kernel made once per (sigma, truncate): the simulator filters two to four histograms a
-    frame, and making the kernel each time cost a third of the filtering."""
-    return correlate1d(a, _gaussian_weights(float(sigma), float(truncate)), axis=-1, mode=mode)
+    """`scipy.ndimage.gaussian_filter1d(a, sigma, axis=-1, mode=mode, truncate=truncate)` of a
+    (Z, B) histogram, `mode` "constant" (zeros outside) or "nearest" (edge bins repeated).
+
+    The kernel is made once per (sigma, truncate). A float32 histogram is filtered by OpenCV's
+    separable filter in float64 and rounded to float32, as ndimage does it (ndimage also sums in
+    float64): the sums differ from ndimage's only in the last bits of a float64, below what a
+    float32 keeps (no difference in 4.6 million random bins, tests/test_histogram_physics.py), at
+    half its cost on the simulator's short rows."""
+    w = _gaussian_weights(float(sigma), float(truncate))
+    if a.dtype == np.float32 and a.ndim == 2 and a.size:
+        import cv2
+
+        border = cv2.BORDER_CONSTANT if mode == "constant" else cv2.BORDER_REPLICATE if mode == "nearest" else None
+        if border is not None:
+            out = cv2.sepFilter2D(a.astype(np.float64), -1, w, _ONE, borderType=border)
+            return out.astype(np.float32).reshape(a.shape)
+    return correlate1d(a, w, axis=-1, mode=mode)
+
+
+_ONE = np.ones(1)
+"""The identity kernel across rows (`gaussian_rows` filters along each row only)."""
 
 
 def to_fine_grid(returns: np.ndarray, profile: SensorProfile) -> np.ndarray:
