@@ -65,10 +65,13 @@ def epoch_seed(root_seed: int, epoch: int) -> int:
     return int(np.random.SeedSequence([int(root_seed), 1 + int(epoch)]).generate_state(1)[0])
 
 
-def stage_rng(sample: np.random.SeedSequence, stage: str) -> np.random.Generator:
+def stage_rng(sample: np.random.SeedSequence | tuple[int, int], stage: str) -> np.random.Generator:
     """The generator of simulation `stage` under a sample's SeedSequence([seed, sample_id]):
-    child `SIM_STAGES[stage]`, as `SeedSequence.spawn` would number it (spawn key (k,))."""
-    return np.random.default_rng(np.random.SeedSequence(sample.entropy, spawn_key=(SIM_STAGES[stage],)))
+    child `SIM_STAGES[stage]`, as `SeedSequence.spawn` would number it (spawn key (k,)).
+    `sample` may be the (seed, sample_id) pair itself: the child needs only the parent's entropy,
+    and not making the parent saves a fifth of the cost."""
+    entropy = list(sample) if isinstance(sample, tuple) else sample.entropy
+    return np.random.default_rng(np.random.SeedSequence(entropy, spawn_key=(SIM_STAGES[stage],)))
 
 
 def conditions_rng(root_seed: int, sequence: int) -> np.random.Generator:

@@ -226,7 +226,16 @@ def measure_returns(returns: np.ndarray, samples: ZoneSamples, profile: SensorPr
         shift = np.where(np.isfinite(r_c), range_shift_m(noisy, r_c, mean_refl, nrng), 0.0)
         returns = shift_returns(returns, shift, fine_m)
         extra_sigma = random_sigma_m(noisy.noise, r_c)
-    expected = clean_histogram(returns, profile)
+    fw = profile.firmware
+    if fw.enabled and fw.consecutive and cond is not None and cond.motion_m != 0.0:
+        # The previous frame's sensor stood further back: its returns go through the pulse and
+        # crosstalk together with this frame's (one pass over both; every step is per frame).
+        fine_m = profile.histogram.bin_m / oversample(profile)
+        then = previous_returns(returns, cond.motion_m, zone_cos, fine_m)
+        both = clean_histogram(np.concatenate([returns, then]), profile)
+        expected, before = both[: returns.shape[0]], both[returns.shape[0] :]
+    else:
+        expected = before = clean_histogram(returns, profile)
     amb = ambient_per_bin(mean_refl, profile, 1.0 if cond is None else cond.ambient_scale)
     counts = record_counts(expected, amb, profile, rng)
     peaks = detect_peaks(counts, profile)
@@ -242,10 +251,9 @@ def measure_returns(returns: np.ndarray, samples: ZoneSamples, profile: SensorPr
     st.valid = found.copy()
     st.histogram = counts.astype(np.float32) if keep_histogram else None
     _label_physics(st, profile)
-    fw = profile.firmware
     prev_found = prev_range = None
     if fw.enabled and fw.consecutive:
-        prev_found, prev_range = _previous_frame(st.valid, expected, returns, amb, cond, zone_cos, profile, nrng)
+        prev_found, prev_range = _previous_frame(st.valid, before, amb, profile, nrng)
         if fw.frame_dropout > 0 and nrng.random() < fw.frame_dropout and _in_dropout_range(samples, fw):
             prev_found = np.zeros_like(prev_found)  # the previous frame was dropped
     dropped = bool(fw.enabled and fw.frame_dropout > 0 and nrng.random() < fw.frame_dropout
@@ -268,23 +276,19 @@ def _in_dropout_range(samples: ZoneSamples, fw: Firmware) -> bool:
     return bool(mean.min() < fw.frame_dropout_within_m)
 
 
-def _previous_frame(need: np.ndarray, expected: np.ndarray, returns: np.ndarray, amb: np.ndarray,
-                    cond: Conditions | None, zone_cos: np.ndarray | None, profile: SensorProfile,
+def _previous_frame(need: np.ndarray, before: np.ndarray, amb: np.ndarray, profile: SensorProfile,
                     rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """((Z,) bool, (Z,) m): whether the previous frame detected a target in each zone, and where
-    (its strongest bin): an independent count of the same scene, seen before the sensor moved by
-    the sequence's motion (the same expected histogram when it stands still). Only the zones in
-    `need` (those with a return the rule could reject) are counted; the others read False."""
-    z = expected.shape[0]
+    (its strongest bin): an independent count of `before`, the expected histogram of the same
+    scene seen before the sensor moved by the sequence's motion (this frame's own when it stands
+    still). Only the zones in `need` (those with a return the rule could reject) are counted; the
+    others read False."""
+    z = before.shape[0]
     found = np.zeros(z, bool)
     where = np.full(z, np.nan)
     idx = np.nonzero(need)[0]
     if idx.size == 0:
         return found, where
-    before = expected
-    if cond is not None and cond.motion_m != 0.0:
-        fine_m = profile.histogram.bin_m / oversample(profile)
-        before = clean_histogram(previous_returns(returns, cond.motion_m, zone_cos, fine_m), profile)
     f, r = detect_strongest(record_counts(before[idx], amb[idx], profile, rng), profile)
     found[idx] = f
     where[idx] = r

@@ -41,7 +41,7 @@ class _Streams:
         for name, value in (("seed", seed), ("sample_id", sample_id)):
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
                 raise ValueError(f"{name}: expected a non-negative integer, got {value!r}")
-        self._root = np.random.SeedSequence([int(seed), int(sample_id)])
+        self._root = (int(seed), int(sample_id))  # SeedSequence([seed, sample_id])'s entropy
         self._made: dict[str, np.random.Generator] = {}
 
     def __getitem__(self, stage: str) -> np.random.Generator:
@@ -112,7 +112,7 @@ def simulate(frame: Frame, profile: SensorProfile | str, seed: int = 0, preset: 
     if (physics == "transient") != (transients is not None):
         raise ValueError("physics='transient' needs transients= (rows, cols, bins) zone histograms, "
                          "e.g. from dtofsim.renderers.zone_transients; physics='gt' takes none")
-    rotation = rotation_matrix(prof.extrinsics.rotation_deg)
+    rotation = _rotation(tuple(float(v) for v in prof.extrinsics.rotation_deg))
     translation = np.asarray(prof.extrinsics.translation_m, np.float64)
     nominal = _nominal_rays(prof, 1 if base.base == "ideal" else None)
     ctx = SimContext(frame, prof, nominal, rotation, translation)
@@ -149,6 +149,14 @@ def simulate(frame: Frame, profile: SensorProfile | str, seed: int = 0, preset: 
     m = _to_measurement(state, prof, frame, config)
     m.conditions = None if cond is None else cond.resolved(prof)
     return m
+
+
+@lru_cache(maxsize=32)
+def _rotation(rotation_deg: tuple[float, ...]) -> np.ndarray:
+    """The profile's sensor rotation (the same every frame), made once."""
+    r = rotation_matrix(rotation_deg)
+    r.setflags(write=False)
+    return r
 
 
 @lru_cache(maxsize=32)

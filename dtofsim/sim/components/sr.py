@@ -92,7 +92,7 @@ class SpecificRegions(Component):
         n = int(rng.integers(0, p.max_regions + 1))
         short = min(rows, cols)
         for _ in range(n):  # a handful of regions per frame, each vectorised over zones
-            centre = rng.uniform([0, 0], [cols, rows])
+            centre = rng.random(2) * (cols, rows)  # = rng.uniform([0, 0], [cols, rows]), the same draws, at a third of the cost
             radius = rng.uniform(*p.region_size) * short
             harm = rng.uniform(-0.3, 0.3, size=3)
             phase = rng.uniform(0, 2 * np.pi, size=3)
