@@ -9,8 +9,9 @@ on one core with the profile's firmware rules as shipped (the VL53L5CX's `consec
   shipped profile of its own commit (nothing of it is copied into the repository);
 - a plain per-zone loop (the same physics written zone by zone, as research code usually does).
 
-Targets: vl53l5cx ≥ 350 and l515-30x40 ≥ 200 frames/s (issue 21; 262 and 177 before it), and
-≥ 10× the per-zone loop (issue 2).
+Targets: vl53l5cx ≥ 350 and l515-30x40 ≥ 200 frames/s (issue 21), where the issue's machine ran
+"today" at 262 and 177: as ratios measured in the same run (what this script judges, on any
+machine), ≥ 350/262 = 1.34× and ≥ 200/177 = 1.13× today; and ≥ 10× the per-zone loop (issue 2).
 
     python bench/simulate.py [--frames 40] [--no-today] [--profiles NAME ...] [--json out.json]
 """
@@ -94,6 +95,9 @@ def per_zone_loop(frame: dtofsim.Frame, profile: dtofsim.SensorProfile, rng: np.
 TODAY_REF = "b24d4ac"  # main before issue 21 (conditions, motion, the joint VL53L5CX fit)
 REPO = Path(__file__).resolve().parent.parent
 TARGETS = {"vl53l5cx": 350.0, "l515-30x40": 200.0}
+TODAY_ON_ISSUE_MACHINE = {"vl53l5cx": 262.0, "l515-30x40": 177.0}
+"""frames/s of TODAY_REF on the machine the targets were set on (issue 21): target / this is the
+speed-up over today that the target asks for."""
 
 
 def today_package(tmp: Path) -> Any:
@@ -178,10 +182,17 @@ def main() -> None:
         fps, loop = rates[0], rates[1]
         old = rates[2] if old_prof is not None else float("nan")
         target = TARGETS.get(name)
-        verdict = "" if target is None else f"≥ {target:g}: {'met' if fps >= target else 'NOT met'}"
+        verdict = ""
+        need = None
+        if target is not None:
+            need = target / TODAY_ON_ISSUE_MACHINE[name]
+            verdict = f"≥ {target:g} f/s here: {'met' if fps >= target else 'not met'}"
+            if old_prof is not None:
+                verdict += f"; ≥ {need:.2f}× today: {'met' if fps / old >= need else 'NOT met'}"
         results.append({"profile": name, "zones": prof.rows * prof.cols, "bins": prof.histogram.bins,
                         "frames_per_s": fps, "today_frames_per_s": old, "ratio_today": fps / old,
-                        "loop_frames_per_s": loop, "ratio": fps / loop, "target_frames_per_s": target})
+                        "loop_frames_per_s": loop, "ratio": fps / loop, "target_frames_per_s": target,
+                        "target_ratio_today": need})
         print(f"{name:16s} {prof.rows * prof.cols:6d} {prof.histogram.bins:5d} {fps:9.1f} {old:9.1f} {fps / old:6.2f}× "
               f"{loop:9.1f} {fps / loop:5.1f}×  {verdict}")
     if args.json:

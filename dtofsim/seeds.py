@@ -5,6 +5,7 @@ numpy `SeedSequence`s derived from (root, i) only, never from a worker, engine o
 
 - the simulation of frame i: `SeedSequence([root, i])`, with one child per stage (`SIM_STAGES`,
   spawn key (k,)), so switching one component on or off never changes another's draws;
+  `dtofsim.seedstreams.SampleStreams` makes those children bit for bit, sharing their common mixing;
 - the conditions of sequence q (frames q·L … q·L + L − 1, L = `conditions.sequence_length`):
   child `CONDITIONS_STREAM` (spawn key (7,)) of `SeedSequence([root, q])` (`conditions_rng`);
 - the frame source (procedural room, synthetic room, scene-file view): `SeedSequence([root, i, 1])`

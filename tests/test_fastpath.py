@@ -99,3 +99,25 @@ def test_nan_to_replaces_nan_only() -> None:
     out = nan_to(a, 0.5)
     assert out.dtype == np.float32
     np.testing.assert_array_equal(out, np.array([1.0, 0.5, np.inf, -np.inf, -2.0], np.float32))
+
+
+def test_sample_streams_are_numpys_stage_generators() -> None:
+    import random
+
+    from dtofsim.seeds import SEED_LIMIT, SIM_STAGES, stage_rng
+    from dtofsim.seedstreams import SampleStreams
+
+    pick = random.Random(11)
+    pairs = [(0, 0), (0, 1), (1, 0), (SEED_LIMIT - 1, SEED_LIMIT - 1), (2**32, 2**32 - 1)]
+    pairs += [(pick.randrange(SEED_LIMIT), pick.randrange(SEED_LIMIT)) for _ in range(60)]
+    pairs += [(pick.randrange(50), pick.randrange(5000)) for _ in range(60)]
+    for seed, sample_id in pairs:
+        streams = SampleStreams(seed, sample_id)
+        for stage in SIM_STAGES:
+            want = stage_rng(np.random.SeedSequence([seed, sample_id]), stage)
+            got = streams[stage]
+            assert got.bit_generator.state == want.bit_generator.state, (seed, sample_id, stage)
+            np.testing.assert_array_equal(got.random(4), want.random(4))
+    assert streams["physics"] is streams["physics"]  # one generator per stage and sample
+    with pytest.raises(ValueError, match="seed"):
+        SampleStreams(-1, 0)

@@ -19,7 +19,7 @@ from .. import labels as L
 from ..frame import Frame
 from ..measurement import Measurement
 from ..profile import SensorProfile, load_profile
-from ..seeds import stage_rng
+from ..seedstreams import SampleStreams
 from .arrays import nan_to
 from .baselines import BASELINES
 from .components.base import Stage, build_component
@@ -33,21 +33,6 @@ from .presets import PRESETS, Preset, resolve
 from .state import SimContext, ZoneState
 
 __all__ = ["PRESETS", "Preset", "describe", "resolve", "simulate"]
-
-class _Streams:
-    """One generator per stage, children of `SeedSequence([seed, sample_id])` (`dtofsim.seeds`), made on demand."""
-
-    def __init__(self, seed: int, sample_id: int) -> None:
-        for name, value in (("seed", seed), ("sample_id", sample_id)):
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
-                raise ValueError(f"{name}: expected a non-negative integer, got {value!r}")
-        self._root = (int(seed), int(sample_id))  # SeedSequence([seed, sample_id])'s entropy
-        self._made: dict[str, np.random.Generator] = {}
-
-    def __getitem__(self, stage: str) -> np.random.Generator:
-        if stage not in self._made:
-            self._made[stage] = stage_rng(self._root, stage)
-        return self._made[stage]
 
 
 def describe(profile: SensorProfile, preset: str, components: Iterable[str] | None = None) -> str:
@@ -100,7 +85,7 @@ def simulate(frame: Frame, profile: SensorProfile | str, seed: int = 0, preset: 
         raise TypeError(f"frame: expected a dtofsim.Frame, got {type(frame).__name__}")
     prof = load_profile(profile) if isinstance(profile, str) else profile
     base, stages, text = _plan(prof, preset, None if components is None else frozenset(components))
-    rngs = _Streams(seed, sample_id)
+    rngs = SampleStreams(seed, sample_id)
     config = text + f"; seed={int(seed)}; sample_id={int(sample_id)}; physics={physics}"
     if base.is_baseline:
         name = base.base.split(":", 1)[1]
