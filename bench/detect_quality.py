@@ -56,6 +56,7 @@ from scipy.spatial import cKDTree
 import dtofsim
 from dtofsim.detect.method import DEFAULT_METHOD, detect_anomalies
 from dtofsim.detect.shards import Counts
+from dtofsim.detect.truth import CAUSES, point_truth
 from dtofsim.labels import wrong_value_mask
 from dtofsim.mde import load, relative_from_inverse, sample_at_uv
 
@@ -97,16 +98,25 @@ class Points:
     sigma: np.ndarray
     truth: np.ndarray
     intrinsics: np.ndarray
+    on_glass_or_mirror: np.ndarray | None = None  # (N,) the zone's footprint holds glass or a mirror
 
 
-def points_of(m: dtofsim.Measurement, frame: dtofsim.Frame, inv: np.ndarray) -> Points:
+def points_of(m: dtofsim.Measurement, frame: dtofsim.Frame, inv: np.ndarray,
+              profile: dtofsim.SensorProfile | None = None) -> Points:
+    """The detectors' input from one measurement; with `profile`, also which points' footprints
+    hold glass or a mirror (`dtofsim.detect.truth` context, as the physical sets split causes)."""
     pts = m.valid & np.isfinite(m.depth) & (m.depth > 0)
     uv_px = m.uv[pts].astype(np.float64)
     sigma = m.sigma[pts].astype(np.float64)
+    on = None
+    if profile is not None:
+        context = point_truth(m, frame, profile).context
+        on = np.isin(context, [CAUSES.index("glass"), CAUSES.index("mirror")])
     return Points(d=m.depth[pts].astype(np.float64), r=relative_from_inverse(sample_at_uv(inv, uv_px)),
                   uv=uv_px / np.array([frame.width, frame.height], np.float64), uv_px=uv_px,
                   sigma=np.where(np.isfinite(sigma), sigma, 0.0),
-                  truth=wrong_value_mask(m.valid, m.label)[pts], intrinsics=frame.intrinsics)
+                  truth=wrong_value_mask(m.valid, m.label)[pts], intrinsics=frame.intrinsics,
+                  on_glass_or_mirror=on)
 
 
 def settings(base: dtofsim.SensorProfile) -> dict[str, tuple[dtofsim.SensorProfile, set[str]]]:
@@ -126,7 +136,7 @@ def simulate_setting(name, prof, comps, frames, invs, seed, want: int) -> list[P
         for k in range(SPARSE_TRIES if name == "sparse" else 1):
             m = dtofsim.simulate(fr, prof, seed=seed, sample_id=i + 1000 * k, preset="physical",
                                  components=comps, keep_histogram=False)
-            p = points_of(m, fr, inv)
+            p = points_of(m, fr, inv, prof if name == "clean" else None)
             share = p.truth.mean() if p.d.size else 0.0
             if name != "sparse" or SPARSE_RANGE[0] <= share <= SPARSE_RANGE[1]:
                 break
@@ -186,9 +196,12 @@ def statistical(a: argparse.Namespace, summary: dict[str, Any]) -> list[Points]:
             if sensor == a.sensors[0] and name == "clean":
                 timing_frames = pts
             counts = {m: Counts() for m in METHODS}
+            off = {m: Counts() for m in METHODS}  # clean frames: points off glass and mirror footprints
             for p in pts:
                 for method, pred in predict(p).items():
                     counts[method].add(pred, p.truth, np.ones_like(p.truth))
+                    if p.on_glass_or_mirror is not None:
+                        off[method].add(pred, p.truth, ~p.on_glass_or_mirror)
             shares = [p.truth.mean() for p in pts]
             n_pts = sum(p.d.size for p in pts)
             n_wrong = sum(int(p.truth.sum()) for p in pts)
@@ -200,6 +213,13 @@ def statistical(a: argparse.Namespace, summary: dict[str, Any]) -> list[Points]:
                         f"{min(shares):>5.1%}-{max(shares):<5.1%}" if j == 0 else " " * 41)
                 print(f"{head}  {method:<9} {c.precision:>9.3f} {c.recall:>7.3f} {c.f1:>6.3f} {c.fpr:>7.4f}",
                       flush=True)
+            if name == "clean" and pts:
+                n_on = sum(int(p.on_glass_or_mirror.sum()) for p in pts if p.on_glass_or_mirror is not None)
+                for method in METHODS:
+                    summary["statistical"][f"{sensor}/clean/{method}"]["fpr_off_glass_mirror"] = off[method].fpr
+                print(f"{'':7} clean FPR off glass and mirror footprints ({n_on} of {n_pts} points on them: the "
+                      "ground-truth depth path reads such a surface as a diffuse one, the prior reads what it "
+                      "shows): " + ", ".join(f"{m} {off[m].fpr:.4f}" for m in METHODS))
     stats = summary["statistical"]
     print(f"\nissue 12's goals for the default method, {DEFAULT_METHOD} (docs/DETECTOR.md §6-7):")
     for sensor in a.sensors:
@@ -210,7 +230,8 @@ def statistical(a: argparse.Namespace, summary: dict[str, Any]) -> list[Points]:
         ok = (get("clean")["fpr"] <= 0.01, get("sparse")["recall"] >= 0.6 and get("sparse")["precision"] >= 0.8,
               all(r >= p for r, p in f1.values()))
         f1_text = ", ".join(f"{rate} % {r:.3f} vs {p:.3f}" for rate, (r, p) in f1.items())
-        print(f"  {sensor}: clean FPR {get('clean')['fpr']:.4f} (≤ 0.01: {ok[0]}); sparse P "
+        print(f"  {sensor}: clean FPR {get('clean')['fpr']:.4f} (≤ 0.01: {ok[0]}; off glass and mirror footprints "
+              f"{get('clean')['fpr_off_glass_mirror']:.4f}); sparse P "
               f"{get('sparse')['precision']:.3f} R {get('sparse')['recall']:.3f} (R ≥ 0.6 at P ≥ 0.8: {ok[1]}); "
               f"paper-regime F1 vs depthor++ {f1_text} (not below: {ok[2]})")
     return timing_frames
