@@ -11,6 +11,8 @@ generators are exactly numpy's own (tests/test_fastpath.py compares them with `s
 
 from __future__ import annotations
 
+from typing import Any, cast
+
 import numpy as np
 from numpy.random.bit_generator import ISeedSequence
 
@@ -56,7 +58,7 @@ class _Pool(ISeedSequence):
     def __init__(self, pool: list[int]) -> None:
         self.pool = pool
 
-    def generate_state(self, n_words: int, dtype: type = np.uint32) -> np.ndarray:
+    def generate_state(self, n_words: int, dtype: Any = np.uint32) -> np.ndarray:
         dt = np.dtype(dtype)
         if dt not in (np.dtype(np.uint32), np.dtype(np.uint64)):
             raise ValueError(f"generate_state: dtype must be uint32 or uint64, got {dt}")
@@ -102,5 +104,8 @@ class SampleStreams:
                 for dst in range(_POOL):
                     v, const = _hashmix(w, const)
                     mixer[dst] = _mix(mixer[dst], v)
-            rng = self._made[stage] = np.random.Generator(np.random.PCG64(_Pool(mixer)))
+            # numpy: "BitGenerator implementations should treat any object that adheres to this
+            # interface [ISeedSequence] as a seed sequence"; its stubs list SeedSequence only.
+            pool = cast(np.random.SeedSequence, _Pool(mixer))
+            rng = self._made[stage] = np.random.Generator(np.random.PCG64(pool))
         return rng

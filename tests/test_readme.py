@@ -25,6 +25,19 @@ def test_quick_start_installs_torch_first_and_ci_runs_the_same_test_command() ->
     assert tests in CI, ".ci/run must run exactly the README's test command"
 
 
+def test_ci_stops_when_a_step_of_the_test_command_fails(tmp_path: Path) -> None:
+    """`set -e` does not stop at a failing command inside an && list: .ci/run must exit there
+    itself, or a mypy error skips pytest and the script still passes. Run the script's own line
+    with its steps replaced by one that fails."""
+    tests = _blocks()[1].strip()
+    line = next(ln for ln in CI.splitlines() if tests in ln)
+    script = tmp_path / "run"
+    failing = line.replace(tests, "true && false && true")
+    script.write_text(f"set -euo pipefail\n{failing}\necho went on\n")
+    run = subprocess.run(["bash", str(script)], capture_output=True, text=True, timeout=60)
+    assert run.returncode != 0 and "went on" not in run.stdout, "a failing step of the test command must end .ci/run"
+
+
 @pytest.mark.slow
 def test_main_job_runs(tmp_path: Path) -> None:
     cmd = _blocks()[0].strip().split("&&")[-1].strip()

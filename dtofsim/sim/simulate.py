@@ -97,7 +97,8 @@ def simulate(frame: Frame, profile: SensorProfile | str, seed: int = 0, preset: 
     if (physics == "transient") != (transients is not None):
         raise ValueError("physics='transient' needs transients= (rows, cols, bins) zone histograms, "
                          "e.g. from dtofsim.renderers.zone_transients; physics='gt' takes none")
-    rotation = _rotation(tuple(float(v) for v in prof.extrinsics.rotation_deg))
+    rx, ry, rz = prof.extrinsics.rotation_deg
+    rotation = _rotation((float(rx), float(ry), float(rz)))
     translation = np.asarray(prof.extrinsics.translation_m, np.float64)
     nominal = _nominal_rays(prof, 1 if base.base == "ideal" else None)
     ctx = SimContext(frame, prof, nominal, rotation, translation)
@@ -137,7 +138,7 @@ def simulate(frame: Frame, profile: SensorProfile | str, seed: int = 0, preset: 
 
 
 @lru_cache(maxsize=32)
-def _rotation(rotation_deg: tuple[float, ...]) -> np.ndarray:
+def _rotation(rotation_deg: tuple[float, float, float]) -> np.ndarray:
     """The profile's sensor rotation (the same every frame), made once."""
     r = rotation_matrix(rotation_deg)
     r.setflags(write=False)
