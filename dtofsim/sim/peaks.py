@@ -46,7 +46,7 @@ class Peaks:
 
 def _vertex(fm: np.ndarray, f0: np.ndarray, fp: np.ndarray, floor: np.ndarray) -> np.ndarray:
     """Sub-bin offset of a peak from the log-parabola through three filtered bins (less the floor)."""
-    lfm, lf0, lfp = np.log(np.maximum(np.stack(np.broadcast_arrays(fm, f0, fp)) - floor, 1e-9))
+    lfm, lf0, lfp = np.log(np.maximum(np.stack((fm, f0, fp)) - floor, 1e-9))  # one log over the three bins
     den = lfm - 2.0 * lf0 + lfp
     with np.errstate(invalid="ignore", divide="ignore"):
         delta = np.where(den < 0, 0.5 * (lfm - lfp) / den, 0.0)
@@ -147,11 +147,15 @@ def detect_peaks(counts: np.ndarray, profile: SensorProfile) -> Peaks:
     sup = int(math.ceil(sep)) - 1
     if kk > 1:
         tops = [top1]
-        work = filt.copy()
-        bins = np.arange(b)[None, :]
+        # the filtered counts inside −inf margins of `sup` bins: a suppression window never needs clipping
+        wide = b + 2 * sup
+        work = np.full((z, wide), -np.inf, filt.dtype)
+        work[:, sup : sup + b] = filt
+        inner, work_flat = work[:, sup : sup + b], work.reshape(-1)
+        window_at = (np.arange(z) * wide)[:, None] + np.arange(2 * sup + 1)[None, :]
         for _ in range(1, kk):
-            np.putmask(work, np.abs(bins - tops[-1][:, None]) <= sup, -np.inf)
-            tops.append(np.argmax(work, axis=1))
+            work_flat[window_at + tops[-1][:, None]] = -np.inf
+            tops.append(np.argmax(inner, axis=1))
         top = np.stack(tops, axis=1)
     else:
         top = top1[:, None]
