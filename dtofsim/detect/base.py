@@ -55,11 +55,11 @@ class DetectionResult:
 
 def average_ranks(x: np.ndarray) -> np.ndarray:
     """1-based ranks with ties sharing their mean rank (scipy `rankdata(method="average")`):
-    a value with `lo` smaller and `hi` smaller-or-equal values has rank (lo + hi + 1) / 2."""
-    srt = np.sort(x)
-    lo = np.searchsorted(srt, x, side="left")
-    hi = np.searchsorted(srt, x, side="right")
-    return (lo + hi + 1) / 2.0
+    a value with `lo` smaller and `hi` smaller-or-equal values has rank (lo + hi + 1) / 2
+    (compiled, `dtofsim.detect.ranks`)."""
+    from .ranks import average_ranks as compiled
+
+    return compiled(x)
 
 
 def spearman_rank(x: np.ndarray, y: np.ndarray) -> float:

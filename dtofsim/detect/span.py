@@ -57,6 +57,8 @@ SHARE = 0.5
 MIN_CLUSTER = 3
 MAD_K = 1.4826
 SCALE_FLOOR = 1e-6
+PER_CELL = 3.0  # points per cell of the k-nearest-neighbour grid: speed only, every value gives the same neighbours
+
 
 SPAN_PARAMS = dict(method="span", c=C, k=K, tukey_c=TUKEY_C, fit_iters=FIT_ITERS, grid=GRID, band=C, ring=RING,
                    share=SHARE, min_cluster=MIN_CLUSTER)
@@ -134,7 +136,7 @@ def _insert(bd: np.ndarray, bi: np.ndarray, cnt: int, k: int, d2: float, p: int)
 @_jit
 def _knn(x: np.ndarray, y: np.ndarray, k: int) -> np.ndarray:
     """(N, k) indices of each point's k nearest other points (Euclidean; ties by index), from a
-    uniform cell grid holding about two points per cell, searched in growing square rings until
+    uniform cell grid holding about PER_CELL points per cell, searched in growing square rings until
     no unvisited cell can hold a nearer point."""
     n = x.size
     xmin, xmax, ymin, ymax = x[0], x[0], y[0], y[0]
@@ -142,7 +144,7 @@ def _knn(x: np.ndarray, y: np.ndarray, k: int) -> np.ndarray:
         xmin, xmax = min(xmin, x[i]), max(xmax, x[i])
         ymin, ymax = min(ymin, y[i]), max(ymax, y[i])
     sx, sy = max(xmax - xmin, 1e-300), max(ymax - ymin, 1e-300)
-    cell = math.sqrt(max(sx * sy, 1e-300) * 2.0 / n)
+    cell = math.sqrt(max(sx * sy, 1e-300) * PER_CELL / n)
     gx = 1
     gy = 1
     if xmax > xmin:
