@@ -121,3 +121,22 @@ def test_sample_streams_are_numpys_stage_generators() -> None:
     assert streams["physics"] is streams["physics"]  # one generator per stage and sample
     with pytest.raises(ValueError, match="seed"):
         SampleStreams(-1, 0)
+
+
+def test_compiled_ranks_are_the_sort_and_search_ranks() -> None:
+    from dtofsim.detect.ranks import average_ranks
+
+    def plain(x: np.ndarray) -> np.ndarray:
+        srt = np.sort(x)
+        return (np.searchsorted(srt, x, side="left") + np.searchsorted(srt, x, side="right") + 1) / 2.0
+
+    rng = np.random.default_rng(9)
+    cases = [np.array([]), np.array([3.0]), np.full(7, 2.0), np.array([1.0, np.nan, 2.0, np.nan, 1.0, -0.0, 0.0]),
+             np.array([np.inf, -np.inf, 1.0, np.inf]), rng.random(1200)]
+    for _ in range(100):
+        n = int(rng.integers(0, 200))
+        x = np.round(rng.normal(size=n) * rng.integers(1, 20))  # many ties
+        x[rng.random(n) < 0.05] = np.nan
+        cases.append(x)
+    for x in cases:
+        np.testing.assert_array_equal(average_ranks(x), plain(x))
