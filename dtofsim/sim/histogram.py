@@ -87,7 +87,7 @@ def gaussian_rows(a: np.ndarray, sigma: float, mode: str, truncate: float) -> np
     The kernel is made once per (sigma, truncate). A float32 histogram is filtered by OpenCV's
     separable filter in float64 and rounded to float32, as ndimage does it (ndimage also sums in
     float64): the sums differ from ndimage's only in the last bits of a float64, below what a
-    float32 keeps (no difference in 4.6 million random bins, tests/test_histogram_physics.py), at
+    float32 keeps (no difference in 4.6 million random bins; tests/test_fastpath.py checks it), at
     half its cost on the simulator's short rows."""
     w = _gaussian_weights(float(sigma), float(truncate))
     if a.dtype == np.float32 and a.ndim == 2 and a.size:
