@@ -68,6 +68,10 @@ def splat_returns(zone: np.ndarray, range_m: np.ndarray, energy: np.ndarray, n_z
     return out.reshape(n_zones, bins)
 
 
+_ONE = np.ones(1)
+"""The identity kernel across rows (`gaussian_rows` filters along each row only)."""
+
+
 @lru_cache(maxsize=64)
 def _gaussian_weights(sigma: float, truncate: float) -> np.ndarray:
     """The kernel `gaussian_filter1d(·, sigma, truncate=truncate)` correlates with: its response
@@ -98,10 +102,6 @@ def gaussian_rows(a: np.ndarray, sigma: float, mode: str, truncate: float) -> np
             out = cv2.sepFilter2D(a.astype(np.float64), -1, w, _ONE, borderType=border)
             return out.astype(np.float32).reshape(a.shape)
     return correlate1d(a, w, axis=-1, mode=mode)
-
-
-_ONE = np.ones(1)
-"""The identity kernel across rows (`gaussian_rows` filters along each row only)."""
 
 
 def to_fine_grid(returns: np.ndarray, profile: SensorProfile) -> np.ndarray:

@@ -14,7 +14,6 @@ from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 from .histogram import gaussian_rows, pulse_histogram
 
@@ -66,7 +65,7 @@ def pulse_lag_m(hs: Histogram) -> float:
     true_m = (b / 2 + np.arange(16) / 16.0) * hs.bin_m - hs.offset_m
     clean = pulse_histogram(true_m + hs.offset_m, np.full(16, 1e6), hs)
     sigma_b = hs.pulse_sigma_m / hs.bin_m
-    filt = gaussian_filter1d(clean, max(sigma_b, 0.5), axis=1, mode="nearest", truncate=3.0)
+    filt = gaussian_rows(clean, max(sigma_b, 0.5), "nearest", 3.0)  # the matched filter of `_filtered`
     top = np.argmax(filt, axis=1)
     rows = np.arange(16)
     zero = np.zeros(16)

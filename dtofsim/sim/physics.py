@@ -57,7 +57,7 @@ def rgb_reflectance(rgb: np.ndarray) -> np.ndarray:
     """
     rgb = np.asarray(rgb)
     if rgb.dtype == np.uint8:  # 256 values per channel: a table, the same formula
-        return _LUMINANCE[0][rgb[..., 0]] + _LUMINANCE[1][rgb[..., 1]] + _LUMINANCE[2][rgb[..., 2]]
+        return _table_luminance(rgb[..., 0], rgb[..., 1], rgb[..., 2])
     c = rgb.astype(np.float64) / 255.0
     lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
     return lin @ np.array([0.2126, 0.7152, 0.0722])
@@ -70,6 +70,11 @@ def _luminance_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 _LUMINANCE = _luminance_tables()
+
+
+def _table_luminance(r: np.ndarray, g: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Linear luminance of uint8 channel values through the tables (`rgb_reflectance`'s formula)."""
+    return _LUMINANCE[0][r] + _LUMINANCE[1][g] + _LUMINANCE[2][b]
 
 
 def zone_gain(profile: SensorProfile) -> np.ndarray:
@@ -102,7 +107,7 @@ def _reflectance_at(rgb: np.ndarray, pixel: np.ndarray) -> np.ndarray:
         return rgb_reflectance(rgb.reshape(-1, 3)[pixel])
     flat = rgb.reshape(-1)
     at = pixel * 3
-    return _LUMINANCE[0][flat[at]] + _LUMINANCE[1][flat[at + 1]] + _LUMINANCE[2][flat[at + 2]]
+    return _table_luminance(flat[at], flat[at + 1], flat[at + 2])
 
 
 def sample_zones(frame: Frame, profile: SensorProfile, rays: ZoneRays, rotation: np.ndarray,
@@ -219,9 +224,9 @@ def measure_returns(returns: np.ndarray, samples: ZoneSamples, profile: SensorPr
         returns = subframe_returns(returns, cond.motion_m, zone_cos, profile)
     noisy = apply_noise(profile, cond)
     extra_sigma = None
+    hs = profile.histogram
+    fine_m = hs.bin_m / oversample(profile)  # the returns grid's bin
     if noise_active(noisy):
-        hs = profile.histogram
-        fine_m = hs.bin_m / oversample(profile)
         r_c = centroid_range_m(returns, fine_m) - hs.zone_offsets_m
         shift = np.where(np.isfinite(r_c), range_shift_m(noisy, r_c, mean_refl, nrng), 0.0)
         returns = shift_returns(returns, shift, fine_m)
@@ -230,7 +235,6 @@ def measure_returns(returns: np.ndarray, samples: ZoneSamples, profile: SensorPr
     if fw.enabled and fw.consecutive and cond is not None and cond.motion_m != 0.0:
         # The previous frame's sensor stood further back: its returns go through the pulse and
         # crosstalk together with this frame's (one pass over both; every step is per frame).
-        fine_m = profile.histogram.bin_m / oversample(profile)
         then = previous_returns(returns, cond.motion_m, zone_cos, fine_m)
         both = clean_histogram(np.concatenate([returns, then]), profile)
         expected, before = both[: returns.shape[0]], both[returns.shape[0] :]
