@@ -9,6 +9,7 @@ machine does not tilt the ratio.
     python bench/detect.py --large 0      # skip the large run
     python bench/detect.py --child N CFG  # (internal) one large run, prints seconds and peak RSS
     python bench/detect.py --kernel-baseline main   # also: the region kernel against git REF's, interleaved
+    python bench/detect.py --large 0 --issue-baseline   # also: issue 22's speed goals as ratios to its day's code
 
 Single-core figures: OMP/MKL/OpenBLAS threads and torch threads are set to 1 before imports.
 The naive formulation builds N×N float64 matrices (80 GB at N = 100,000), so it runs only at the
@@ -142,6 +143,73 @@ def kernel_baseline(ref: str, sizes: list[int]) -> None:
                   f"{t_new / t_old:.2f}x (max relative difference {diff:.1e})", flush=True)
 
 
+# Run in a fresh interpreter with another tree first on sys.path: median thread CPU ms of REPS calls.
+_TREE_TIMER = """
+import os, sys, time
+for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ[v] = "1"
+tree, cfg, pts, reps = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
+sys.path.insert(0, tree)
+import numpy as np
+from dtofsim.detect.method import detect_anomalies
+assert os.path.dirname(os.path.dirname(os.path.dirname(sys.modules["dtofsim.detect.method"].__file__))) == tree
+z = np.load(pts)
+kw = dict(backend="numba", dtype="float64") if cfg == "depthor++" else dict(method=cfg)
+for _ in range(5):
+    detect_anomalies(z["d"], z["r"], z["uv"], **kw)
+ts = []
+for _ in range(reps):
+    t = time.thread_time()
+    detect_anomalies(z["d"], z["r"], z["uv"], **kw)
+    ts.append(time.thread_time() - t)
+print(float(np.median(ts)) * 1e3)
+"""
+
+# The goals of issue 22 §2 at N = 1,200, one core: ≤ 2 ms for the default method and for the
+# paper's detector in float64, where the paper's detector then took 5.8 ms on the issue's machine.
+ISSUE_22_PAPER_MS = 5.8
+ISSUE_22_GOAL_MS = 2.0
+ISSUE_22_REF = "d5d88c3^1"  # main before the detector work of issue 22 merged
+
+
+def issue_baseline(ref: str, n: int, rounds: int = 5, reps: int = 150) -> None:
+    """Whole `detect_anomalies` calls of git `ref`'s tree (the paper's detector in float64 numba)
+    against today's paper detector and default method, same points, fresh interpreters taking
+    turns; the goals judged as ratios to `ref`'s paper detector."""
+    import statistics
+    import tempfile
+    from pathlib import Path
+
+    from dtofsim.detect.method import DEFAULT_METHOD
+
+    root = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        old = Path(tmp) / "ref"
+        old.mkdir()
+        archive = subprocess.run(["git", "archive", ref, "dtofsim"], capture_output=True, check=True, cwd=root).stdout
+        subprocess.run(["tar", "-x", "-C", str(old)], input=archive, check=True)
+        pts = Path(tmp) / "points.npz"
+        d, r, uv = points(n)
+        np.savez(pts, d=d, r=r, uv=uv)
+        runs = [("ref", str(old), "depthor++"), ("today", str(root), "depthor++"), ("today", str(root), DEFAULT_METHOD)]
+        ms: dict[int, list[float]] = {k: [] for k in range(len(runs))}
+        for _ in range(rounds):
+            for k, (_, tree, cfg) in enumerate(runs):
+                out = subprocess.run([sys.executable, "-c", _TREE_TIMER, tree, cfg, str(pts), str(reps)],
+                                     capture_output=True, text=True, check=True)
+                ms[k].append(float(out.stdout.strip().splitlines()[-1]))
+    med = {k: statistics.median(v) for k, v in ms.items()}
+    goal = ISSUE_22_GOAL_MS / ISSUE_22_PAPER_MS
+    print(f"{n:>7} issue 22 speed goals as ratios to {ref}'s paper detector ({med[0]:.2f} ms CPU here; "
+          f"{ISSUE_22_PAPER_MS} ms on the issue's machine, goal {ISSUE_22_GOAL_MS} ms = {goal:.3f}x), "
+          f"{rounds} rounds of {reps} calls:", flush=True)
+    for k, label in ((1, "depthor++ float64"), (2, f"{DEFAULT_METHOD} (default)")):
+        ratio = med[k] / med[0]
+        verdict = "met" if ratio <= goal else "not met"
+        print(f"{n:>7}   {label:<20} CPU {med[k]:.2f} ms: {ratio:.3f}x of {ref}'s -> "
+              f"{ratio * ISSUE_22_PAPER_MS:.2f} ms on the issue's machine: {verdict}", flush=True)
+
+
 def child(n: int, cfg: str) -> None:
     import torch
 
@@ -162,6 +230,9 @@ def main() -> None:
     ap.add_argument("--large-configs", nargs="*", default=["numba-f64", "numba-f64-2thr", "numpy-f32-2thr", "robust", "span"])
     ap.add_argument("--child", nargs=2, metavar=("N", "CFG"))
     ap.add_argument("--kernel-baseline", metavar="REF", help="also time the region kernel of git REF")
+    ap.add_argument("--issue-baseline", metavar="REF", nargs="?", const=ISSUE_22_REF,
+                    help=f"also judge issue 22's speed goals as ratios to git REF's paper detector "
+                         f"(default {ISSUE_22_REF}, main when the issue was filed)")
     a = ap.parse_args()
     if a.child:
         child(int(a.child[0]), a.child[1])
@@ -189,6 +260,8 @@ def main() -> None:
                   f"{cm / c64:.2f}x (another method: no |ΔA|)", flush=True)
     if a.kernel_baseline:
         kernel_baseline(a.kernel_baseline, a.sizes)
+    if a.issue_baseline:
+        issue_baseline(a.issue_baseline, 1200)
     if a.large:
         for cfg in a.large_configs:
             out = subprocess.run([sys.executable, __file__, "--child", str(a.large), cfg],

@@ -10,14 +10,16 @@ import scipy.stats
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from dtofsim.detect.base import average_ranks
 from dtofsim.detect.method import (
     detect_anomalies,
     gated_threshold,
     otsu_threshold,
+    otsu_threshold_numpy,
     spearman_rank,
     topk_threshold,
 )
-from dtofsim.detect.terms import global_rank_term, region_term
+from dtofsim.detect.terms import global_rank_term, global_rank_term_from_ranks, region_term
 
 
 def naive_terms(d, r, uv, delta=0.5, alpha=15.0, eps=1e-6):
@@ -127,6 +129,22 @@ def test_otsu_exact_matches_brute_force():
         a = np.concatenate([rng.normal(0, 1, 50), rng.normal(4, 0.5, rng.integers(1, 30))])
         a = np.round(a, 2)
         assert otsu_threshold(a) == naive_otsu(a)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 400), st.integers(0, 3), st.integers(0, 2**16))
+def test_compiled_otsu_is_the_numpy_form_bit_for_bit(n, kind, seed):
+    rng = np.random.default_rng(seed)
+    a = [rng.random(n), rng.integers(0, 5, n).astype(float), rng.normal(1e6, 1e-3, n),
+         np.concatenate([rng.exponential(1.0, n), np.zeros(3), -np.zeros(2)])][kind]
+    assert otsu_threshold(a) == otsu_threshold_numpy(a)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 6), min_size=1, max_size=60))
+def test_global_term_from_ranks_is_the_sorted_form(levels):
+    x = 0.5 + np.asarray(levels, float)
+    np.testing.assert_array_equal(global_rank_term_from_ranks(average_ranks(x)), global_rank_term(x))
 
 
 def test_otsu_constant_and_two_values():

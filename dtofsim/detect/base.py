@@ -20,7 +20,7 @@ import numpy as np
 
 from ..registry import Registry
 
-__all__ = ["DETECTORS", "DetectionResult", "DetectorMethod", "average_ranks", "spearman_rank"]
+__all__ = ["DETECTORS", "DetectionResult", "DetectorMethod", "average_ranks", "spearman_from_ranks", "spearman_rank"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,10 +64,14 @@ def average_ranks(x: np.ndarray) -> np.ndarray:
 
 def spearman_rank(x: np.ndarray, y: np.ndarray) -> float:
     """Spearman's γ: Pearson correlation of average-tie ranks (scipy.stats.spearmanr semantics)."""
-    rx = average_ranks(np.asarray(x, np.float64))
-    ry = average_ranks(np.asarray(y, np.float64))
-    rx -= rx.mean()
-    ry -= ry.mean()
+    return spearman_from_ranks(average_ranks(np.asarray(x, np.float64)), average_ranks(np.asarray(y, np.float64)))
+
+
+def spearman_from_ranks(rank_x: np.ndarray, rank_y: np.ndarray) -> float:
+    """Spearman's γ from `average_ranks` of both samples (the paper's detector ranks once for its
+    global term and γ)."""
+    rx = rank_x - rank_x.mean()
+    ry = rank_y - rank_y.mean()
     den = math.sqrt(float(rx @ rx) * float(ry @ ry))
     if den == 0.0:
         return math.nan

@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from .base import DETECTORS, DetectionResult, spearman_rank
-from .terms import global_rank_term, region_term
+from .base import DETECTORS, DetectionResult, average_ranks, spearman_from_ranks, spearman_rank
+from .terms import global_rank_term_from_ranks, region_term
 
 __all__ = [
     "DEFAULT_METHOD",
@@ -50,17 +50,23 @@ def otsu_threshold(scores: np.ndarray) -> float:
     """Exact Otsu threshold over the distinct values of `scores` (no histogram bins).
 
     Returns t such that {A > t} is Otsu's upper class; for constant input returns that value.
+    One compiled pass over the sorted scores (`dtofsim.detect.ranks.otsu_sorted`); the same
+    arithmetic as `otsu_threshold_numpy`, so the same threshold bit for bit (tested).
     """
-    a = np.asarray(scores, np.float64).ravel()
-    if a.size == 0:
-        raise ValueError("otsu_threshold: scores is empty")
-    if not np.isfinite(a).all():
-        raise ValueError("otsu_threshold: scores contain NaN or infinite values")
+    from .ranks import otsu_sorted
+
+    a = _otsu_input(scores)
+    # Work on centred values so the class means do not lose digits to a large offset.
+    return otsu_sorted(np.sort(a), float(np.mean(a)))
+
+
+def otsu_threshold_numpy(scores: np.ndarray) -> float:
+    """`otsu_threshold` in numpy (np.unique and cumulative sums): its plain form."""
+    a = _otsu_input(scores)
     vals, counts = np.unique(a, return_counts=True)
     if vals.size == 1:
         return float(vals[0])
     n = a.size
-    # Work on centred values so the class means do not lose digits to a large offset.
     centre = float(np.mean(a))
     c0 = np.cumsum(counts)[:-1].astype(np.float64)
     s0 = np.cumsum((vals - centre) * counts)[:-1]
@@ -70,6 +76,15 @@ def otsu_threshold(scores: np.ndarray) -> float:
     mu1 = (total - s0) / c1
     between = (c0 / n) * (c1 / n) * (mu0 - mu1) ** 2
     return float(vals[int(np.argmax(between))])
+
+
+def _otsu_input(scores: np.ndarray) -> np.ndarray:
+    a = np.asarray(scores, np.float64).ravel()
+    if a.size == 0:
+        raise ValueError("otsu_threshold: scores is empty")
+    if not np.isfinite(a).all():
+        raise ValueError("otsu_threshold: scores contain NaN or infinite values")
+    return a
 
 
 def topk_threshold(scores: np.ndarray, p: float) -> float:
@@ -190,13 +205,14 @@ def detect_depthor(d: np.ndarray, r: np.ndarray, q: np.ndarray, sigma: np.ndarra
                    params: Mapping[str, Any]) -> DetectionResult:
     """The paper's detector (§III-C, the module docstring) on validated inputs; `sigma` is unused
     (registered as "depthor++" in `dtofsim.detect.base.DETECTORS`)."""
-    g = np.tanh(np.abs(global_rank_term(d) - global_rank_term(r)) / params["delta"])
+    rank_d, rank_r = average_ranks(d), average_ranks(r)  # once, for the global term and γ
+    g = np.tanh(np.abs(global_rank_term_from_ranks(rank_d) - global_rank_term_from_ranks(rank_r)) / params["delta"])
     s = region_term(d, r, q, alpha=params["alpha"], eps=params["eps"], tol=params["tol"], backend=params["backend"],
                     device=params["device"], dtype=params["dtype"], threads=params["threads"])
     a = s + g
     t_otsu = otsu_threshold(a)
     t_stat = topk_threshold(a, params["p"])
-    gamma = spearman_rank(d, r)
+    gamma = spearman_from_ranks(rank_d, rank_r)
     t, w = gated_threshold(gamma, t_otsu, t_stat, k=params["k"], u=params["u"], gate_low=params["gate_low"],
                            gate_high=params["gate_high"])
     used = {key: params[key] for key in ("delta", "alpha", "eps", "p", "k", "u", "gate_low", "gate_high", "tol",

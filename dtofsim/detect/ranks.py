@@ -1,4 +1,5 @@
-"""Average-tie ranks in one compiled pass (what Spearman's γ of every detector method needs).
+"""Compiled passes over sorted values: average-tie ranks (what Spearman's γ of every detector
+method and the paper's global term need) and the exact Otsu threshold.
 
 numpy's form (sort, then two binary searches per value) costs a sixth of the default method at
 N = 1,200; a compiled sort and one walk over the tie groups give the same ranks, exactly (each is
@@ -11,7 +12,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["average_ranks"]
+__all__ = ["average_ranks", "otsu_sorted"]
 
 
 @numba.njit(cache=True)
@@ -39,3 +40,52 @@ def average_ranks(x: np.ndarray) -> np.ndarray:
     """1-based ranks with ties sharing their mean rank (scipy `rankdata(method="average")`): a
     value with `lo` smaller and `hi` smaller-or-equal values has rank (lo + hi + 1) / 2."""
     return _ranks(np.ascontiguousarray(x, np.float64))
+
+
+@numba.njit(cache=True)
+def _otsu(s: np.ndarray, centre: float) -> float:
+    n = s.size
+    # distinct values and their counts
+    vals = np.empty(n)
+    counts = np.empty(n, np.int64)
+    m = 0
+    start = 0
+    while start < n:
+        end = start + 1
+        while end < n and s[end] == s[start]:
+            end += 1
+        vals[m] = s[start]
+        counts[m] = end - start
+        m += 1
+        start = end
+    if m == 1:
+        return vals[0]
+    # the arithmetic of otsu_threshold_numpy, term for term: its cumulative sums run left to right,
+    # and its total is the last one's sum plus the last term, i.e. the sum of all terms in order
+    total = 0.0
+    for k in range(m):
+        total += (vals[k] - centre) * counts[k]
+    best = -1.0
+    best_k = 0
+    c0i = 0
+    s0 = 0.0
+    for k in range(m - 1):
+        c0i += counts[k]
+        s0 += (vals[k] - centre) * counts[k]
+        c0 = float(c0i)
+        c1 = n - c0
+        mu0 = s0 / c0
+        mu1 = (total - s0) / c1
+        diff = mu0 - mu1
+        between = (c0 / n) * (c1 / n) * (diff * diff)
+        if between > best:
+            best = between
+            best_k = k
+    return vals[best_k]
+
+
+def otsu_sorted(sorted_scores: np.ndarray, centre: float) -> float:
+    """The exact Otsu threshold (`dtofsim.detect.method.otsu_threshold`) of finite scores sorted
+    ascending, the class sums taken about `centre` (their mean): the largest value of the lower
+    class of the split with the largest between-class variance, the first such split on ties."""
+    return float(_otsu(np.ascontiguousarray(sorted_scores, np.float64), float(centre)))

@@ -24,7 +24,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-__all__ = ["global_rank_term", "region_term", "truncation_radius"]
+__all__ = ["global_rank_term", "global_rank_term_from_ranks", "region_term", "truncation_radius"]
 
 # Tile sizes: a 32 × 1024 float64 tile is 256 KiB, so the four temporaries stay in a 1 MiB L2.
 _CPU_ROWS = 32
@@ -41,6 +41,14 @@ def global_rank_term(values: np.ndarray) -> np.ndarray:
     less = np.searchsorted(s, x, side="left")
     greater = n - np.searchsorted(s, x, side="right")
     return (less - greater).astype(np.float64) / n
+
+
+def global_rank_term_from_ranks(ranks: np.ndarray) -> np.ndarray:
+    """`global_rank_term` from average-tie ranks (`dtofsim.detect.base.average_ranks`), exactly:
+    a value with lo smaller and hi smaller-or-equal values has rank (lo + hi + 1)/2, and
+    Σ_j sgn(x_i − x_j) = lo − (N − hi) = 2·rank − 1 − N, a whole number in float64."""
+    n = ranks.shape[0]
+    return (2.0 * ranks - (1.0 + n)) / n
 
 
 def truncation_radius(alpha: float, tol: float) -> float:
