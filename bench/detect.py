@@ -153,14 +153,15 @@ sys.path.insert(0, tree)
 import numpy as np
 from dtofsim.detect.method import detect_anomalies
 assert os.path.dirname(os.path.dirname(os.path.dirname(sys.modules["dtofsim.detect.method"].__file__))) == tree
-z = np.load(pts)
+with np.load(pts) as z:
+    d, r, uv = z["d"], z["r"], z["uv"]  # read once: an NpzFile reads from the archive on every access
 kw = dict(backend="numba", dtype="float64") if cfg == "depthor++" else dict(method=cfg)
 for _ in range(5):
-    detect_anomalies(z["d"], z["r"], z["uv"], **kw)
+    detect_anomalies(d, r, uv, **kw)
 ts = []
 for _ in range(reps):
     t = time.thread_time()
-    detect_anomalies(z["d"], z["r"], z["uv"], **kw)
+    detect_anomalies(d, r, uv, **kw)
     ts.append(time.thread_time() - t)
 print(float(np.median(ts)) * 1e3)
 """

@@ -28,7 +28,7 @@ import math
 import os
 from collections.abc import Iterable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -225,6 +225,7 @@ class ScoredPoints:
     truth: np.ndarray  # wrong against the GT surface at the point's pixel
     context: np.ndarray  # index into the set's causes (truth.CAUSES for the physical set)
     exposable: np.ndarray
+    misleading: np.ndarray  # correct points where the prior is wrong (truth.misleading)
 
 
 def exact_inverse(frame: dtofsim.Frame) -> np.ndarray:
@@ -248,7 +249,7 @@ def prior_inverse(prior_name: str, room: Room, prior: Any, seed: int) -> np.ndar
 
 def physical_points(room: Room, sensor: str, inv: np.ndarray, seed: int) -> ScoredPoints | None:
     """Simulate `sensor` on the room's transients and attach the ground truth to its points."""
-    from dtofsim.detect.truth import exposable, point_truth
+    from dtofsim.detect.truth import exposable, misleading, point_truth
     from dtofsim.mde import relative_from_inverse, sample_at_uv
 
     prof = dtofsim.load_profile(sensor)
@@ -266,7 +267,8 @@ def physical_points(room: Room, sensor: str, inv: np.ndarray, seed: int) -> Scor
     d = pt.depth_m[keep]
     truth = pt.wrong[keep]
     return ScoredPoints(d=d, r=r, uv=uv, uv_px=uv_px, sigma=sigma, intrinsics=room.frame.intrinsics, truth=truth,
-                      context=pt.context[keep], exposable=exposable(d, r, uv, truth, sigma))
+                      context=pt.context[keep], exposable=exposable(d, r, uv, truth, sigma),
+                      misleading=misleading(pt.gt_m[keep], r, uv, truth))
 
 
 @dataclass
@@ -281,6 +283,9 @@ class Tally:
     fn_exp: np.ndarray
     clean_fp: int = 0
     clean_tn: int = 0
+    fp_misled: int = 0  # false positives on misleading points (rooms and twins)
+    misled: int = 0
+    rooms: list[tuple[int, int, int, int]] = field(default_factory=list)  # per room: tp, fp, tp_exp, fn_exp
 
     @classmethod
     def empty(cls, n: int) -> Tally:
@@ -293,10 +298,37 @@ class Tally:
                          (self.tn, ~pred & ~p.truth), (self.tp_exp, pred & p.exposable),
                          (self.fn_exp, ~pred & p.exposable)):
             arr += np.bincount(p.context[sel], minlength=n)
+        self._add_misled(pred, p)
+        self.rooms.append((int((pred & p.truth).sum()), int((pred & ~p.truth).sum()), int((pred & p.exposable).sum()),
+                           int((~pred & p.exposable).sum())))
+
+    def room_intervals(self, reps: int = 2000, level: float = 0.9) -> dict[str, tuple[float, float]]:
+        """Percentile intervals of precision and recall over exposable points, rooms resampled with
+        replacement (the room is the unit: its points share one layout and one prior draw)."""
+        counts = np.asarray(self.rooms, np.float64).reshape(-1, 4)
+        if counts.shape[0] < 2:
+            return {}
+        rng = np.random.default_rng(np.random.SeedSequence([0, counts.shape[0]]))
+        tot = counts[rng.integers(0, counts.shape[0], (reps, counts.shape[0]))].sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            prec = tot[:, 0] / (tot[:, 0] + tot[:, 1])
+            rec = tot[:, 2] / (tot[:, 2] + tot[:, 3])
+        q = ((1 - level) / 2, (1 + level) / 2)
+        return {name: tuple(float(x) for x in np.nanquantile(v, q)) if np.isfinite(v).any() else (math.nan, math.nan)
+                for name, v in (("precision", prec), ("recall_exposable", rec))}
 
     def add_clean(self, pred: np.ndarray, p: ScoredPoints) -> None:
         self.clean_fp += int((pred & ~p.truth).sum())
         self.clean_tn += int((~pred & ~p.truth).sum())
+        self._add_misled(pred, p)
+
+    def _add_misled(self, pred: np.ndarray, p: ScoredPoints) -> None:
+        self.fp_misled += int((pred & p.misleading).sum())
+        self.misled += int(p.misleading.sum())
+
+    @property
+    def fp_total(self) -> int:
+        return int(self.fp.sum()) + self.clean_fp
 
     def scores(self, sel: slice | int = slice(None)) -> dict[str, float]:
         tp, fp, fn, tn = (int(np.sum(a[sel])) for a in (self.tp, self.fp, self.fn, self.tn))
@@ -366,6 +398,9 @@ def print_physical(tallies: dict[tuple[str, str, str], Tally], sensors: Iterable
                 log(line)
             log(f"  {'FPR':<9} {'':>20}" + "".join(
                 f" | phys {_pct(tallies[sensor, prior, m].scores()['fpr'])} clean {_pct(tallies[sensor, prior, m].clean_fpr)}"
+                for m in methods))
+            log(f"  {'misled':<9} {first.misled:>20}" + "".join(
+                f" | FP there {tallies[sensor, prior, m].fp_misled:>5} of {tallies[sensor, prior, m].fp_total:>5}  "
                 for m in methods))
 
 

@@ -45,6 +45,7 @@ for _v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXP
 
 import argparse
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -255,12 +256,20 @@ def physical(a: argparse.Namespace, summary: dict[str, Any]) -> None:
             for method in METHODS:
                 t = tallies[sensor, prior, method]
                 out[f"{sensor}/{prior}/{method}"] = dict(t.scores(), clean_fpr=t.clean_fpr, clean_fp=t.clean_fp,
-                                                         clean_tn=t.clean_tn, per_cause=[t.scores(i) for i in range(t.tp.size)])
+                                                         clean_tn=t.clean_tn, per_cause=[t.scores(i) for i in range(t.tp.size)],
+                                                         fp_misled=t.fp_misled, misled=t.misled,
+                                                         room_intervals=t.room_intervals())
             t = tallies[sensor, prior, DEFAULT_METHOD]
             sc = t.scores()
             met = sc["recall_exposable"] >= 0.6 and sc["precision"] >= 0.8 and t.clean_fpr <= 0.01
-            print(f"  {sensor:<14} {prior:<9} P {sc['precision']:.3f} Rx {sc['recall_exposable']:.3f} "
-                  f"clean FPR {100 * t.clean_fpr:.2f} % ({sc['exposable']} exposable wrong points): met {met}")
+            ci = t.room_intervals()
+            p_ci = ci.get("precision", (math.nan, math.nan))
+            r_ci = ci.get("recall_exposable", (math.nan, math.nan))
+            print(f"  {sensor:<14} {prior:<9} P {sc['precision']:.3f} [{p_ci[0]:.3f}, {p_ci[1]:.3f}] "
+                  f"Rx {sc['recall_exposable']:.3f} [{r_ci[0]:.3f}, {r_ci[1]:.3f}] "
+                  f"clean FPR {100 * t.clean_fpr:.2f} % ({sc['exposable']} exposable wrong points; "
+                  f"{t.fp_misled} of {t.fp_total} false positives where the prior is wrong): met {met}")
+    print("  (90 % intervals: rooms resampled with replacement)")
 
 
 def real(a: argparse.Namespace, summary: dict[str, Any]) -> None:

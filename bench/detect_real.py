@@ -87,7 +87,7 @@ def load_frames(root: Path = ROOT) -> list[tuple[dtofsim.Frame, np.ndarray]]:
 def real_points(frame: dtofsim.Frame, ref: np.ndarray, inv: np.ndarray) -> ScoredPoints:
     from scipy import ndimage
 
-    from dtofsim.detect.truth import exposable, wrong_against
+    from dtofsim.detect.truth import exposable, misleading, wrong_against
     from dtofsim.mde import relative_from_inverse, sample_at_uv
 
     rows, cols = GRID
@@ -111,7 +111,7 @@ def real_points(frame: dtofsim.Frame, ref: np.ndarray, inv: np.ndarray) -> Score
     uv = uv_px / np.array([frame.width, frame.height], np.float64)
     sigma = np.zeros_like(d)
     return ScoredPoints(d=d, r=r, uv=uv, uv_px=uv_px, sigma=sigma, intrinsics=frame.intrinsics, truth=truth,
-                      context=context, exposable=exposable(d, r, uv, truth))
+                      context=context, exposable=exposable(d, r, uv, truth), misleading=misleading(rf, r, uv, truth))
 
 
 def reference_frame(frame: dtofsim.Frame, ref: np.ndarray) -> dtofsim.Frame:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import dtofsim
-from dtofsim.detect.truth import CAUSES, exposable, point_truth, wrong_against
+from dtofsim.detect.truth import CAUSES, exposable, misleading, point_truth, wrong_against
 from dtofsim.materials import MATERIALS
 
 
@@ -70,6 +70,21 @@ def test_exposable_needs_a_prior_that_disagrees():
     assert not got[:10].any() and got[10:20].all() and not got[20:].any()
     # a σ as large as the error hides it
     assert not exposable(d, exact, uv, wrong, sigma=np.where(wrong, d, 0.0))[:20].any()
+
+
+def test_misleading_marks_the_correct_points_where_the_prior_is_wrong():
+    rng = np.random.default_rng(4)
+    uv = rng.random((400, 2))
+    gt = 2.0 + uv[:, 0]
+    wrong = np.zeros(400, bool)
+    wrong[:20] = True
+    prior = gt * (1 + 0.005 * rng.standard_normal(400))  # within the 5 % tolerance
+    prior[:40] *= 1.4  # wrong on ten correct points (20-39; a mirror read as what it shows) and on wrong ones
+    prior[40:50] *= 1.025  # off, but inside the tolerance
+    got = misleading(gt, prior * 2.0, uv, wrong)  # any scale
+    np.testing.assert_array_equal(np.flatnonzero(got), np.arange(20, 40))
+    assert not misleading(gt, gt, uv, wrong).any()  # the exact prior misleads nowhere
+    assert not misleading(np.where(np.arange(400) < 30, np.nan, gt), prior, uv, wrong)[:30].any()  # no GT: not judged
 
 
 @pytest.mark.parametrize("n_good", [0, 1])

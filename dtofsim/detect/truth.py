@@ -16,7 +16,12 @@ judged by what it reports against the surface the RGB camera sees at the point's
   d/r), e = log(d / r̂) is the reading's disagreement with it, and the noise is the robust
   spread of e over the correct points (1.4826·MAD) combined with the point's own σ/d;
   exposable ⇔ wrong and |e| > 3 × that noise. It uses the truth (this is a scoring rule, not a
-  detector), and it is what "recall over the points a prior can expose" counts.
+  detector), and it is what "recall over the points a prior can expose" counts;
+- **misleading**: a *correct* point where the prior is wrong by the rule that judges the sensor:
+  the prior, aligned locally to the true depth of the correct points, departs from the point's
+  true depth by more than max(3 cm, 5 %) (a mirror read as the room it shows, an edge the prior
+  blurs). A detector that trusts the prior is tempted on exactly these; the benches count its
+  false positives on them apart.
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ from ..profile import SensorProfile
 from ..sim.geometry import lookup_depth, rotation_matrix, zone_rays
 
 __all__ = ["CAUSES", "EXPOSE_K", "EXPOSE_Z", "TOLERANCE_M", "TOLERANCE_REL", "PointTruth",
-           "exposable", "point_truth", "wrong_against"]
+           "exposable", "misleading", "point_truth", "wrong_against"]
 
 TOLERANCE_M = 0.03
 TOLERANCE_REL = 0.05
@@ -125,24 +130,57 @@ def exposable(depth: np.ndarray, rel_depth: np.ndarray, uv: np.ndarray, wrong: n
     coordinates; `sigma` the points' range σ in the unit of depth (optional). See the module doc.
     Frames with fewer than 2 correct points expose nothing (there is nothing to align to).
     """
+    bad = np.asarray(wrong, bool)
+    return bad & _prior_contradicts(depth, rel_depth, uv, bad, sigma, k=k, z=z)
+
+
+def misleading(gt_m: np.ndarray, rel_depth: np.ndarray, uv: np.ndarray, wrong: np.ndarray, *,
+               k: int = EXPOSE_K) -> np.ndarray:
+    """(N,) bool: correct points where the *prior* is wrong, by the rule that judges the sensor.
+
+    The prior is aligned to the true depth `gt_m` of the frame's correct points locally (scale of
+    the k nearest other correct points, by their median gt/r, as `exposable` aligns it to the
+    readings), and a correct point is misleading when that aligned prior departs from its true
+    depth by more than max(3 cm, 5 %) (`wrong_against`). The exact prior misleads nowhere; a
+    synthetic one where it reads a mirror as the room it shows or blurs an edge. Points without GT
+    (NaN) are not misleading; frames with fewer than 2 correct points have none.
+    """
+    g = np.asarray(gt_m, np.float64)
+    r = np.asarray(rel_depth, np.float64)
+    bad = np.asarray(wrong, bool) | ~np.isfinite(g)
+    good = np.flatnonzero(~bad)
+    out = np.zeros(g.shape[0], bool)
+    if good.size < 2:
+        return out
+    scale = np.exp(_local_median(np.log(g[good] / r[good]), np.asarray(uv, np.float64), good, k))
+    return ~bad & wrong_against(r * scale, g)
+
+
+def _local_median(values_good: np.ndarray, uv: np.ndarray, good: np.ndarray, k: int) -> np.ndarray:
+    """For every point, the median of `values_good` (one per correct point) over its k nearest
+    correct points other than itself."""
+    kk = min(k, good.size - 1)
+    _, nb = cKDTree(uv[good]).query(uv, k=kk + 1)
+    nb = np.asarray(nb).reshape(uv.shape[0], kk + 1)
+    is_self = np.zeros_like(nb, bool)
+    is_self[good] = nb[good] == np.arange(good.size)[:, None]
+    drop = np.where(is_self.any(axis=1, keepdims=True), is_self, np.arange(kk + 1)[None, :] == kk)
+    return np.median(values_good[nb[~drop].reshape(uv.shape[0], kk)], axis=1)
+
+
+def _prior_contradicts(depth: np.ndarray, rel_depth: np.ndarray, uv: np.ndarray, wrong: np.ndarray,
+                      sigma: np.ndarray | None = None, *, k: int = EXPOSE_K, z: float = EXPOSE_Z) -> np.ndarray:
+    """(N,) bool: |e| > z × noise, e = log(d / r̂) against the prior aligned to the frame's
+    correct points locally (the module doc); all False with fewer than 2 correct points."""
     d = np.asarray(depth, np.float64)
     r = np.asarray(rel_depth, np.float64)
     bad = np.asarray(wrong, bool)
     good = np.flatnonzero(~bad)
     out = np.zeros(d.shape[0], bool)
-    if good.size < 2 or not bad.any():
+    if good.size < 2:
         return out
-    q = np.asarray(uv, np.float64)
-    kk = min(k, good.size - 1)
-    ratio = np.log(d[good] / r[good])
     # Correct points: their k nearest *other* correct points; wrong points: their k nearest correct.
-    _, nb = cKDTree(q[good]).query(q, k=kk + 1)
-    nb = np.asarray(nb).reshape(d.shape[0], kk + 1)
-    is_self = np.zeros_like(nb, bool)
-    is_self[good] = nb[good] == np.arange(good.size)[:, None]
-    drop = np.where(is_self.any(axis=1, keepdims=True), is_self, np.arange(kk + 1)[None, :] == kk)
-    nb = nb[~drop].reshape(d.shape[0], kk)
-    e = np.log(d / r) - np.median(ratio[nb], axis=1)
+    e = np.log(d / r) - _local_median(np.log(d[good] / r[good]), np.asarray(uv, np.float64), good, k)
     spread = 1.4826 * float(np.median(np.abs(e[good] - np.median(e[good]))))
     noise2 = spread**2 + (0.0 if sigma is None else (np.nan_to_num(np.asarray(sigma, np.float64)) / d) ** 2)
-    return bad & (np.abs(e) > z * np.sqrt(noise2))
+    return np.abs(e) > z * np.sqrt(noise2)
