@@ -130,8 +130,17 @@ def exposable(depth: np.ndarray, rel_depth: np.ndarray, uv: np.ndarray, wrong: n
     coordinates; `sigma` the points' range σ in the unit of depth (optional). See the module doc.
     Frames with fewer than 2 correct points expose nothing (there is nothing to align to).
     """
+    d = np.asarray(depth, np.float64)
+    r = np.asarray(rel_depth, np.float64)
     bad = np.asarray(wrong, bool)
-    return bad & _prior_contradicts(depth, rel_depth, uv, bad, sigma, k=k, z=z)
+    good = np.flatnonzero(~bad)
+    if good.size < 2 or not bad.any():
+        return np.zeros(d.shape[0], bool)
+    # Correct points: their k nearest *other* correct points; wrong points: their k nearest correct.
+    e = np.log(d / r) - _local_median(np.log(d[good] / r[good]), np.asarray(uv, np.float64), good, k)
+    spread = 1.4826 * float(np.median(np.abs(e[good] - np.median(e[good]))))
+    noise2 = spread**2 + (0.0 if sigma is None else (np.nan_to_num(np.asarray(sigma, np.float64)) / d) ** 2)
+    return bad & (np.abs(e) > z * np.sqrt(noise2))
 
 
 def misleading(gt_m: np.ndarray, rel_depth: np.ndarray, uv: np.ndarray, wrong: np.ndarray, *,
@@ -166,21 +175,3 @@ def _local_median(values_good: np.ndarray, uv: np.ndarray, good: np.ndarray, k: 
     is_self[good] = nb[good] == np.arange(good.size)[:, None]
     drop = np.where(is_self.any(axis=1, keepdims=True), is_self, np.arange(kk + 1)[None, :] == kk)
     return np.median(values_good[nb[~drop].reshape(uv.shape[0], kk)], axis=1)
-
-
-def _prior_contradicts(depth: np.ndarray, rel_depth: np.ndarray, uv: np.ndarray, wrong: np.ndarray,
-                      sigma: np.ndarray | None = None, *, k: int = EXPOSE_K, z: float = EXPOSE_Z) -> np.ndarray:
-    """(N,) bool: |e| > z × noise, e = log(d / r̂) against the prior aligned to the frame's
-    correct points locally (the module doc); all False with fewer than 2 correct points."""
-    d = np.asarray(depth, np.float64)
-    r = np.asarray(rel_depth, np.float64)
-    bad = np.asarray(wrong, bool)
-    good = np.flatnonzero(~bad)
-    out = np.zeros(d.shape[0], bool)
-    if good.size < 2:
-        return out
-    # Correct points: their k nearest *other* correct points; wrong points: their k nearest correct.
-    e = np.log(d / r) - _local_median(np.log(d[good] / r[good]), np.asarray(uv, np.float64), good, k)
-    spread = 1.4826 * float(np.median(np.abs(e[good] - np.median(e[good]))))
-    noise2 = spread**2 + (0.0 if sigma is None else (np.nan_to_num(np.asarray(sigma, np.float64)) / d) ** 2)
-    return np.abs(e) > z * np.sqrt(noise2)
