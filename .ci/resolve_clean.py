@@ -2,9 +2,11 @@
 
 The test command installs into CI's own Python, which already holds most packages, so a
 requirement set that pip cannot resolve from scratch would pass there and fail for a new user.
-(It did: with `fsspec`, `s3fs` and `boto3>=1.35.20` listed separately in the `test` extra,
-pip 23.2 backtracked into s3fs releases whose fsspec pin the index lacks and stopped with
-ResolutionImpossible; `s3fs[boto3]` lets s3fs choose the boto3 that matches its aiobotocore.)
+(It did: with `fsspec` and `boto3>=1.35.20` listed beside `s3fs` in the `test` extra, pip 23.2
+took the newest boto3, whose botocore no aiobotocore release accepts, backtracked through s3fs
+releases into one whose exact fsspec pin the index lacks, and stopped with ResolutionImpossible.
+Now the extra names s3fs alone: s3fs pins its fsspec, aiobotocore its botocore, and moto brings
+a boto3 that matches.)
 
 This script makes a venv *without* system site-packages, with the pip that Python bundles, and
 asks it to resolve what the README installs, `torch==2.13.0` plus `-e ".[test]"`, as a dry run
