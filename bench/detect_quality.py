@@ -262,7 +262,7 @@ def physical(a: argparse.Namespace, summary: dict[str, Any]) -> None:
             t = tallies[sensor, prior, DEFAULT_METHOD]
             sc = t.scores()
             met = sc["recall_exposable"] >= 0.6 and sc["precision"] >= 0.8 and t.clean_fpr <= 0.01
-            ci = t.room_intervals()
+            ci = out[f"{sensor}/{prior}/{DEFAULT_METHOD}"]["room_intervals"]
             p_ci = ci.get("precision", (math.nan, math.nan))
             r_ci = ci.get("recall_exposable", (math.nan, math.nan))
             print(f"  {sensor:<14} {prior:<9} P {sc['precision']:.3f} [{p_ci[0]:.3f}, {p_ci[1]:.3f}] "

@@ -15,7 +15,6 @@ from dtofsim.detect.method import (
     detect_anomalies,
     gated_threshold,
     otsu_threshold,
-    otsu_threshold_numpy,
     spearman_rank,
     topk_threshold,
 )
@@ -131,20 +130,40 @@ def test_otsu_exact_matches_brute_force():
         assert otsu_threshold(a) == naive_otsu(a)
 
 
+def otsu_numpy(a: np.ndarray) -> float:
+    """The numpy form of the exact Otsu (np.unique and cumulative sums), which the compiled pass
+    of `otsu_threshold` replaces term for term."""
+    vals, counts = np.unique(a, return_counts=True)
+    if vals.size == 1:
+        return float(vals[0])
+    n = a.size
+    centre = float(np.mean(a))
+    c0 = np.cumsum(counts)[:-1].astype(np.float64)
+    s0 = np.cumsum((vals - centre) * counts)[:-1]
+    total = s0[-1] + (vals[-1] - centre) * counts[-1]
+    c1 = n - c0
+    mu0 = s0 / c0
+    mu1 = (total - s0) / c1
+    between = (c0 / n) * (c1 / n) * (mu0 - mu1) ** 2
+    return float(vals[int(np.argmax(between))])
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.integers(1, 400), st.integers(0, 3), st.integers(0, 2**16))
 def test_compiled_otsu_is_the_numpy_form_bit_for_bit(n, kind, seed):
     rng = np.random.default_rng(seed)
     a = [rng.random(n), rng.integers(0, 5, n).astype(float), rng.normal(1e6, 1e-3, n),
          np.concatenate([rng.exponential(1.0, n), np.zeros(3), -np.zeros(2)])][kind]
-    assert otsu_threshold(a) == otsu_threshold_numpy(a)
+    assert otsu_threshold(a) == otsu_numpy(a)
 
 
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.integers(0, 6), min_size=1, max_size=60))
-def test_global_term_from_ranks_is_the_sorted_form(levels):
+def test_global_term_from_ranks_is_the_sign_sum(levels):
     x = 0.5 + np.asarray(levels, float)
-    np.testing.assert_array_equal(global_rank_term_from_ranks(average_ranks(x)), global_rank_term(x))
+    expect = np.sign(x[:, None] - x[None, :]).sum(1) / x.size
+    np.testing.assert_array_equal(global_rank_term_from_ranks(average_ranks(x)), expect)
+    np.testing.assert_array_equal(global_rank_term(x), expect)
 
 
 def test_otsu_constant_and_two_values():

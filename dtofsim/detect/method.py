@@ -50,41 +50,19 @@ def otsu_threshold(scores: np.ndarray) -> float:
     """Exact Otsu threshold over the distinct values of `scores` (no histogram bins).
 
     Returns t such that {A > t} is Otsu's upper class; for constant input returns that value.
-    One compiled pass over the sorted scores (`dtofsim.detect.ranks.otsu_sorted`); the same
-    arithmetic as `otsu_threshold_numpy`, so the same threshold bit for bit (tested).
+    One compiled pass over the sorted scores (`dtofsim.detect.ranks.otsu_sorted`); its numpy
+    form (np.unique and cumulative sums) is written out in tests/test_detect.py, and the two give
+    the same threshold bit for bit.
     """
     from .ranks import otsu_sorted
 
-    a = _otsu_input(scores)
-    # Work on centred values so the class means do not lose digits to a large offset.
-    return otsu_sorted(np.sort(a), float(np.mean(a)))
-
-
-def otsu_threshold_numpy(scores: np.ndarray) -> float:
-    """`otsu_threshold` in numpy (np.unique and cumulative sums): its plain form."""
-    a = _otsu_input(scores)
-    vals, counts = np.unique(a, return_counts=True)
-    if vals.size == 1:
-        return float(vals[0])
-    n = a.size
-    centre = float(np.mean(a))
-    c0 = np.cumsum(counts)[:-1].astype(np.float64)
-    s0 = np.cumsum((vals - centre) * counts)[:-1]
-    total = s0[-1] + (vals[-1] - centre) * counts[-1]
-    c1 = n - c0
-    mu0 = s0 / c0
-    mu1 = (total - s0) / c1
-    between = (c0 / n) * (c1 / n) * (mu0 - mu1) ** 2
-    return float(vals[int(np.argmax(between))])
-
-
-def _otsu_input(scores: np.ndarray) -> np.ndarray:
     a = np.asarray(scores, np.float64).ravel()
     if a.size == 0:
         raise ValueError("otsu_threshold: scores is empty")
     if not np.isfinite(a).all():
         raise ValueError("otsu_threshold: scores contain NaN or infinite values")
-    return a
+    # Work on centred values so the class means do not lose digits to a large offset.
+    return otsu_sorted(np.sort(a), float(np.mean(a)))
 
 
 def topk_threshold(scores: np.ndarray, p: float) -> float:

@@ -60,7 +60,7 @@ def _otsu(s: np.ndarray, centre: float) -> float:
         start = end
     if m == 1:
         return vals[0]
-    # the arithmetic of otsu_threshold_numpy, term for term: its cumulative sums run left to right,
+    # the arithmetic of the numpy form (tests/test_detect.py), term for term: its cumulative sums run left to right,
     # and its total is the last one's sum plus the last term, i.e. the sum of all terms in order
     total = 0.0
     for k in range(m):

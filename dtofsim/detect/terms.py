@@ -1,8 +1,10 @@
 """The two score terms of DEPTHOR++'s anomaly detector (paper §III-C), computed without N×N memory.
 
 Global ranking term (exact, O(N log N)):
-    Σ_j sgn(d_i − d_j) = #{j: d_j < d_i} − #{j: d_j > d_i}, two `searchsorted` calls on the sorted
-    values; ties give sgn(0) = 0 exactly as the formula defines it, and the point itself counts 0.
+    Σ_j sgn(d_i − d_j) = #{j: d_j < d_i} − #{j: d_j > d_i} = lo − (N − hi), lo and hi the counts of
+    smaller and smaller-or-equal values; the average-tie rank is (lo + hi + 1)/2, so the sum is
+    2·rank − 1 − N, from one compiled ranking (`base.average_ranks`). Ties give sgn(0) = 0 exactly
+    as the formula defines it, and the point itself counts 0.
 
 Region similarity term (exact, O(N²) time, O(N + tile) memory):
     S_i = (1/N) Σ_j w_ij |v_abs_ij − v_rel_ij|, w_ij = exp(−α‖p_i − p_j‖₂),
@@ -24,6 +26,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from .base import average_ranks
+
 __all__ = ["global_rank_term", "global_rank_term_from_ranks", "region_term", "truncation_radius"]
 
 # Tile sizes: a 32 × 1024 float64 tile is 256 KiB, so the four temporaries stay in a 1 MiB L2.
@@ -34,13 +38,9 @@ _GPU_COLS = 16384
 
 
 def global_rank_term(values: np.ndarray) -> np.ndarray:
-    """(1/N) Σ_j sgn(x_i − x_j) for every i, exactly, by sorting (DEPTHOR++ Eq. G_abs / G_rel)."""
-    x = np.asarray(values)
-    n = x.shape[0]
-    s = np.sort(x, kind="stable")
-    less = np.searchsorted(s, x, side="left")
-    greater = n - np.searchsorted(s, x, side="right")
-    return (less - greater).astype(np.float64) / n
+    """(1/N) Σ_j sgn(x_i − x_j) for every i, exactly, from the average-tie ranks (DEPTHOR++ Eq.
+    G_abs / G_rel; `global_rank_term_from_ranks`)."""
+    return global_rank_term_from_ranks(average_ranks(np.asarray(values, np.float64)))
 
 
 def global_rank_term_from_ranks(ranks: np.ndarray) -> np.ndarray:
