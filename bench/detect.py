@@ -187,7 +187,11 @@ def issue_baseline(ref: str, n: int, rounds: int = 5, reps: int = 150) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         old = Path(tmp) / "ref"
         old.mkdir()
-        archive = subprocess.run(["git", "archive", ref, "dtofsim"], capture_output=True, check=True, cwd=root).stdout
+        got = subprocess.run(["git", "archive", ref, "dtofsim"], capture_output=True, cwd=root)
+        if got.returncode != 0:
+            raise SystemExit(f"bench/detect.py --issue-baseline {ref}: git archive failed in {root}: "
+                             f"{got.stderr.decode(errors='replace').strip()}")
+        archive = got.stdout
         subprocess.run(["tar", "-x", "-C", str(old)], input=archive, check=True)
         pts = Path(tmp) / "points.npz"
         d, r, uv = points(n)
